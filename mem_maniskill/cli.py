@@ -1,0 +1,81 @@
+"""`mem`: the command-line entry point, one subcommand per job (tyro)."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import tyro
+
+from mem_maniskill.eval.demo import DemoConfig
+
+
+@dataclass
+class SceneConfig:
+    """`mem scene`: build one scene and print its objects."""
+
+    seed: int = 3
+    """Scene seed."""
+    json: bool = False
+    """Print JSON instead of a table."""
+
+
+@dataclass
+class BenchConfig:
+    """`mem bench fusion|env`: timings compared against a reference in the same run."""
+
+    what: tyro.conf.Positional[Literal["fusion", "env"]]
+    """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves."""
+    frames: int = 10
+    """Frames (fusion) or camera moves (env) to time."""
+    seed: int = 3
+    device: str = "cpu"
+
+
+def scene(cfg: SceneConfig) -> list[dict]:
+    """Build the scene of `cfg.seed` (settled) and print each object."""
+    from mem_maniskill.envs.shelf_env import make_shelf_env
+
+    env = make_shelf_env(obs_mode="none")
+    env.reset(seed=cfg.seed)
+    objects = env.unwrapped.scene_objects()
+    env.close()
+    if cfg.json:
+        print(json.dumps({"seed": cfg.seed, "num_objects": len(objects), "objects": objects}, indent=1))
+    else:
+        print(f"seed {cfg.seed}: {len(objects)} objects")
+        for o in objects:
+            p = o["position"]
+            print(f"  {o['class_name']:16s} id {o['class_id']:2d}  x {p[0]:+.3f} y {p[1]:.3f} "
+                  f"z {p[2]:.3f}  yaw {math.degrees(o['yaw']):+7.1f} deg  size {o['size']}")
+    return objects
+
+
+def demo(cfg: DemoConfig) -> None:
+    from mem_maniskill.eval.demo import run_demo
+
+    steps = run_demo(cfg)
+    last = steps[-1]
+    print(json.dumps({"out": str(cfg.out), "steps": len(steps), "occ_miou": last["occ_miou"],
+                      "sem_miou": last["sem_miou"]}))
+
+
+def bench(cfg: BenchConfig) -> None:
+    from mem_maniskill.eval import bench as b
+
+    result = b.bench_fusion(cfg) if cfg.what == "fusion" else b.bench_env(cfg)
+    print(json.dumps(result, indent=1))
+
+
+COMMANDS = {"scene": (SceneConfig, scene), "demo": (DemoConfig, demo), "bench": (BenchConfig, bench)}
+
+
+def main(args: list[str] | None = None) -> None:
+    """Parse `args` (default: sys.argv) into one job's config and run it."""
+    cfg = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=args)
+    for config_type, run in COMMANDS.values():
+        if isinstance(cfg, config_type):
+            run(cfg)
+            return

@@ -1,0 +1,181 @@
+"""Configuration of the MEM shelf task: geometry, scene distribution, camera, seed splits.
+
+The defaults are DESIGN.md section 4; `tasks/shelf.yaml` is the task spec users edit and is
+loaded with `ShelfTaskConfig.from_yaml`. Every number of the world is a field here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+@dataclass
+class ShelfGeometry:
+    """The shelf compartment, in the world frame (robot base at the origin, z up)."""
+
+    width: float = 0.80
+    """Clear width along x (m); the compartment is centred on x = 0."""
+    depth: float = 0.40
+    """Clear depth along y (m)."""
+    clear_height: float = 0.26
+    """Clear height between the working board and the board above (m)."""
+    front_y: float = 0.70
+    """y of the open front edge (m); the robot looks along +y into the shelf."""
+    board_z: float = 0.0
+    """z of the working board's top surface (m)."""
+    thickness: float = 0.02
+    """Thickness of boards and walls (m)."""
+    floor_z: float = -0.70
+    """z of the floor; the robot pedestal and the cabinet stand on it (m)."""
+
+    @property
+    def interior_min(self) -> tuple[float, float, float]:
+        return (-self.width / 2, self.front_y, self.board_z)
+
+    @property
+    def interior_max(self) -> tuple[float, float, float]:
+        return (self.width / 2, self.front_y + self.depth, self.board_z + self.clear_height)
+
+
+@dataclass
+class SceneDistribution:
+    """How cluttered scenes are drawn (DESIGN.md section 4)."""
+
+    min_objects: int = 15
+    max_objects: int = 30
+    coverage: tuple[float, float] = (0.35, 0.40)
+    """Range of the target fraction of board area covered by object footprints."""
+    min_gap: float = 0.005
+    """Minimum clearance between footprints and to the walls (m)."""
+    front_bias: float = 3.0
+    """Strength of the large-to-front / small-to-back bias (1 = uniform)."""
+    max_attempts: int = 4000
+    """Placement attempts before giving up on reaching the coverage target."""
+    settle_steps: int = 60
+    """Physics steps run after placing objects so they come to rest."""
+
+    def validate(self) -> None:
+        if not 1 <= self.min_objects <= self.max_objects:
+            raise ValueError(
+                f"scene.min_objects={self.min_objects} and scene.max_objects={self.max_objects}: "
+                "need 1 <= min_objects <= max_objects"
+            )
+        lo, hi = self.coverage
+        if not 0.0 < lo <= hi < 0.9:
+            raise ValueError(f"scene.coverage={self.coverage}: need 0 < low <= high < 0.9")
+        if self.front_bias < 1.0:
+            raise ValueError(f"scene.front_bias={self.front_bias}: must be >= 1")
+
+
+@dataclass
+class WristCamera:
+    """The RGB-D camera rigidly mounted on the UR5 wrist (a RealSense-like sensor)."""
+
+    width: int = 640
+    height: int = 480
+    fov_y_deg: float = 58.0
+    """Vertical field of view; lower resolutions keep it, so fx = fy scales with height."""
+    near: float = 0.07
+    far: float = 1.5
+
+    @property
+    def fy(self) -> float:
+        return self.height / 2 / math.tan(math.radians(self.fov_y_deg) / 2)
+
+    def validate(self) -> None:
+        if self.width < 8 or self.height < 8:
+            raise ValueError(f"camera.width/height={self.width}x{self.height}: must be >= 8")
+        if not 10.0 <= self.fov_y_deg <= 120.0:
+            raise ValueError(f"camera.fov_y_deg={self.fov_y_deg}: allowed 10..120")
+        if not 0.0 < self.near < self.far:
+            raise ValueError(f"camera.near={self.near}, camera.far={self.far}: need 0 < near < far")
+
+
+@dataclass
+class SeedSplits:
+    """Disjoint seed ranges (inclusive start, exclusive end) for train/val/test scenes."""
+
+    train: tuple[int, int] = (0, 100_000)
+    val: tuple[int, int] = (100_000, 101_000)
+    test: tuple[int, int] = (200_000, 201_000)
+
+    def range(self, split: str) -> range:
+        """The seeds of a split; raises ValueError for an unknown split name."""
+        if split not in ("train", "val", "test"):
+            raise ValueError(f"split={split!r}: allowed 'train', 'val', 'test'")
+        lo, hi = getattr(self, split)
+        return range(lo, hi)
+
+    def validate(self) -> None:
+        spans = sorted((self.train, self.val, self.test))
+        for (a0, a1), (b0, _) in zip(spans, spans[1:]):
+            if a1 > b0:
+                raise ValueError(f"splits overlap: {spans}")
+        for name in ("train", "val", "test"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo < hi:
+                raise ValueError(f"splits.{name}={(lo, hi)}: need 0 <= start < end")
+
+
+@dataclass
+class ShelfTaskConfig:
+    """Everything that defines a MEM shelf task instance."""
+
+    shelf: ShelfGeometry = field(default_factory=ShelfGeometry)
+    scene: SceneDistribution = field(default_factory=SceneDistribution)
+    camera: WristCamera = field(default_factory=WristCamera)
+    splits: SeedSplits = field(default_factory=SeedSplits)
+
+    def validate(self) -> ShelfTaskConfig:
+        self.scene.validate()
+        self.camera.validate()
+        self.splits.validate()
+        return self
+
+    @classmethod
+    def from_yaml(cls, path: str | os.PathLike) -> ShelfTaskConfig:
+        """Load a task spec; unknown keys raise ValueError naming the key and allowed ones."""
+        with open(path) as f:
+            data = yaml.safe_load(f) or {}
+        return _from_dict(cls, data, prefix="").validate()
+
+    @classmethod
+    def default(cls) -> ShelfTaskConfig:
+        """The shipped task spec `tasks/shelf.yaml`."""
+        return cls.from_yaml(tasks_dir() / "shelf.yaml")
+
+
+def tasks_dir() -> Path:
+    """The folder of YAML task specs (`$MEM_TASKS_DIR`, else the repository's `tasks/`)."""
+    d = Path(os.environ.get("MEM_TASKS_DIR", Path(__file__).resolve().parents[2] / "tasks"))
+    if not d.is_dir():
+        raise FileNotFoundError(f"task spec folder {d} not found; set MEM_TASKS_DIR")
+    return d
+
+
+def _from_dict(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ValueError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = set(data) - set(fields)
+    if unknown:
+        raise ValueError(
+            f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(fields)}"
+        )
+    kwargs = {}
+    for name, value in data.items():
+        default = getattr(cls(), name)
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _from_dict(type(default), value, prefix=f"{prefix}{name}.")
+        elif isinstance(default, tuple):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = type(default)(value)
+    return cls(**kwargs)

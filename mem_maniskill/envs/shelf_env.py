@@ -1,0 +1,378 @@
+"""MEM-Shelf-v1: a UR5 with a wrist RGB-D camera in front of a cluttered shelf compartment."""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Any
+
+import gymnasium as gym
+import sapien
+import torch
+
+from mani_skill.envs.sapien_env import BaseEnv
+from mani_skill.sensors.camera import CameraConfig
+from mani_skill.utils import sapien_utils
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Pose
+from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
+
+from mem_maniskill.envs.camera_motion import CameraMotionConfig, CameraMotionPlanner, CameraMove
+from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
+from mem_maniskill.envs.collision import CollisionWorld
+from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.envs.kinematics import ur5_kinematics
+from mem_maniskill.envs.layout import sample_layout
+from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
+from mem_maniskill.envs.ur5 import UR5Mem
+
+CAMERA = "wrist_camera"
+HOME_VIEW = ((0.0, 0.42, 0.22), (0.0, 0.90, 0.05))
+"""Camera position and look-at target of the home configuration (world, m)."""
+# OpenGL camera axes (x right, y up, z back) -> OpenCV (x right, y down, z forward).
+_GL_TO_CV = torch.diag(torch.tensor([1.0, -1.0, -1.0, 1.0]))
+
+
+def _quat_to_matrix(raw_pose: torch.Tensor) -> torch.Tensor:
+    """[..., 7] (p, q wxyz) -> [..., 4, 4]."""
+    p, q = raw_pose[..., :3], raw_pose[..., 3:]
+    w, x, y, z = q.unbind(-1)
+    rot = torch.stack(
+        [
+            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+        ],
+        dim=-1,
+    ).reshape(*q.shape[:-1], 3, 3)
+    m = torch.eye(4, device=raw_pose.device).repeat(*q.shape[:-1], 1, 1)
+    m[..., :3, :3], m[..., :3, 3] = rot, p
+    return m
+
+
+@register_env("MEM-Shelf-v1", max_episode_steps=200)
+class MEMShelfEnv(BaseEnv):
+    """
+    **Task Description:**
+    Map a cluttered shelf compartment with a UR5 whose wrist carries an RGB-D camera and a
+    pusher. The env is the world: the shelf (0.80 x 0.40 x 0.26 m, open front 0.70 m from the
+    robot along +y), 15-30 procedural grocery objects of 14 classes, and the robot. High-level
+    actions are methods: `move_camera(position, target)` plans and executes a collision-free
+    camera move. `env.step` applies the robot's joint controller as in any ManiSkill task.
+    Observations: rgb, depth and segmentation of `wrist_camera` with its intrinsics and
+    extrinsics; `camera_frame()` returns them in the mapping layer's contract (metric depth,
+    semantic class ids, OpenCV camera-to-world). Ground truth: `object_primitives()`.
+
+    **Randomizations:**
+    - per environment and seed (ManiSkill's batched episode RNG): which objects, how many
+      (until 35-40 % of the board is covered), their positions and yaws; large items are
+      biased to the front, small ones to the back; no initial overlap; settled by physics.
+
+    **Success Conditions:**
+    - none (a mapping task); `evaluate` reports objects that fell, tipped or left the board.
+    """
+
+    SUPPORTED_ROBOTS = ["ur5_mem"]
+    SUPPORTED_OBS_MODES = ("none", "state", "state_dict", "sensor_data", "rgb", "depth",
+                           "segmentation", "rgbd", "rgb+depth", "rgb+depth+segmentation",
+                           "depth+segmentation", "rgb+segmentation")
+    agent: UR5Mem
+
+    def __init__(
+        self,
+        *args: Any,
+        robot_uids: str = "ur5_mem",
+        task_config: ShelfTaskConfig | str | os.PathLike | None = None,
+        motion_config: CameraMotionConfig | None = None,
+        camera_width: int | None = None,
+        camera_height: int | None = None,
+        reconfiguration_freq: int | None = None,
+        num_envs: int = 1,
+        **kwargs: Any,
+    ):
+        if task_config is None:
+            task_config = ShelfTaskConfig.default()
+        elif not isinstance(task_config, ShelfTaskConfig):
+            task_config = ShelfTaskConfig.from_yaml(task_config)
+        if camera_width is not None:
+            task_config.camera.width = int(camera_width)
+        if camera_height is not None:
+            task_config.camera.height = int(camera_height)
+        self.task_config = task_config.validate()
+        self.motion_config = motion_config or CameraMotionConfig()
+        if reconfiguration_freq is None:
+            # Each seed defines which objects exist, so a new episode rebuilds the scene.
+            reconfiguration_freq = 1
+        super().__init__(
+            *args, robot_uids=robot_uids, reconfiguration_freq=reconfiguration_freq,
+            num_envs=num_envs, **kwargs
+        )
+
+    # ------------------------------------------------------------------ configuration
+    @property
+    def _default_sim_config(self):
+        return SimConfig(
+            sim_freq=100,
+            control_freq=20,
+            gpu_memory_config=GPUMemoryConfig(
+                found_lost_pairs_capacity=2**25, max_rigid_patch_count=2**19,
+                max_rigid_contact_count=2**21,
+            ),
+        )
+
+    @property
+    def _default_sensor_configs(self):
+        cam = self.task_config.camera
+        return [
+            CameraConfig(
+                CAMERA, pose=sapien.Pose(), width=cam.width, height=cam.height,
+                fov=math.radians(cam.fov_y_deg), near=cam.near, far=cam.far,
+                mount=self.agent.robot.links_map["camera_link"],
+            )
+        ]
+
+    @property
+    def _default_human_render_camera_configs(self):
+        pose = sapien_utils.look_at([-1.05, -0.05, 0.80], [0.05, 0.72, 0.0])
+        return CameraConfig("render_camera", pose=pose, width=640, height=480, fov=1.0,
+                            near=0.05, far=10.0)
+
+    def _load_agent(self, options: dict):
+        super()._load_agent(options, sapien.Pose())
+
+    def _load_scene(self, options: dict):
+        cfg = self.task_config
+        self.shelf_scene = ShelfSceneBuilder(self.scene, cfg.shelf)
+        self.shelf_scene.build_static()
+        layouts = [
+            sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
+            for i in range(self.num_envs)
+        ]
+        self.shelf_scene.build_objects(layouts)
+        self._static_world = static_collision_world(cfg.shelf, self.device)
+        self._planner = CameraMotionPlanner(ur5_kinematics(str(self.device)), self.motion_config)
+
+    def _after_reconfigure(self, options: dict):
+        self._build_label_tables()
+
+    def _build_label_tables(self) -> None:
+        """Segmentation id -> semantic label / object instance, per env (see catalogue)."""
+        max_id = max(self.segmentation_id_map) + 1
+        label = torch.full((self.num_envs, max_id), BACKGROUND_LABEL, dtype=torch.long)
+        instance = torch.zeros((self.num_envs, max_id), dtype=torch.long)
+        for link in self.agent.robot.links:
+            for i, obj in enumerate(link._objs):
+                label[i if len(link._objs) > 1 else slice(None), obj.entity.per_scene_id] = IGNORE_LABEL
+        for j, actor in enumerate(self.shelf_scene.objects):
+            for i, obj in enumerate(actor._objs):
+                lay = self.shelf_scene.layouts[i]
+                if j < len(lay):
+                    label[i, obj.per_scene_id] = lay[j].label
+                    instance[i, obj.per_scene_id] = j + 1
+        self._seg_label = label.to(self.device)
+        self._seg_instance = instance.to(self.device)
+
+    # ------------------------------------------------------------------ episodes
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
+        with torch.device(self.device):
+            poses = self.shelf_scene.placement_poses(env_idx.cpu()).to(self.device)
+            for j, actor in enumerate(self.shelf_scene.objects):
+                actor.set_pose(sapien_pose_batch(poses[:, j]))
+                actor.set_linear_velocity(torch.zeros(len(env_idx), 3))
+                actor.set_angular_velocity(torch.zeros(len(env_idx), 3))
+            qpos = self.home_qpos().expand(len(env_idx), 6)
+            self.agent.reset(qpos)
+            self._set_arm(qpos)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed, options=options)
+        self._settle(self.task_config.scene.settle_steps)
+        self._initial_object_poses = self._object_raw_poses().clone()
+        obs = self.get_obs(self.get_info())
+        self._last_obs = obs
+        return obs, {"reconfigure": True} | self.get_info()
+
+    def _settle(self, steps: int) -> None:
+        """Run physics with the arm held so placed objects come to rest."""
+        for _ in range(steps):
+            if self.gpu_sim_enabled:
+                self.scene._gpu_apply_all()
+            self.scene.step()
+            if self.gpu_sim_enabled:
+                self.scene._gpu_fetch_all()
+
+    def home_qpos(self) -> torch.Tensor:
+        """Joint configuration [1, 6] of the home camera view (IK, cached)."""
+        if not hasattr(self, "_home_qpos"):
+            kin = ur5_kinematics(str(self.device))
+            from mem_maniskill.envs.kinematics import ik_seeds
+            from mem_maniskill.envs.camera_motion import look_at_pose
+
+            seeds = torch.cat([torch.as_tensor(self.agent.keyframes["rest"].qpos)[None], ik_seeds()])
+            pose = look_at_pose(torch.tensor([HOME_VIEW[0]]), torch.tensor([HOME_VIEW[1]]))
+            sol = kin.ik(pose, seeds)
+            ok = sol.converged[0] & kin.within_limits(sol.qpos[0])
+            if not bool(ok.any()):
+                raise RuntimeError("no IK solution for the home view")
+            dist = (sol.qpos[0] - seeds[0].to(sol.qpos.device)).abs().sum(-1) + 1e3 * (~ok)
+            self._home_qpos = sol.qpos[0, int(dist.argmin())][None].to(self.device)
+        return self._home_qpos
+
+    # ------------------------------------------------------------------ state queries
+    def _object_raw_poses(self) -> torch.Tensor:
+        """[B, slots, 7] current object poses."""
+        return torch.stack([a.pose.raw_pose for a in self.shelf_scene.objects], dim=1)
+
+    def evaluate(self) -> dict:
+        poses = self._object_raw_poses()
+        active = self.shelf_scene.active_mask().to(self.device)
+        sh = self.task_config.shelf
+        z = poses[..., 2]
+        # Tilt of the object's z axis from world z: 1 - 2(x^2 + y^2) is its z component.
+        qx, qy = poses[..., 4], poses[..., 5]
+        up_z = 1 - 2 * (qx * qx + qy * qy)
+        x, y = poses[..., 0], poses[..., 1]
+        off_board = (x.abs() > sh.width / 2) | (y < sh.front_y) | (y > sh.front_y + sh.depth)
+        fallen = active & ((z < sh.board_z - 0.02) | off_board | (up_z < math.cos(math.radians(45))))
+        return {"num_fallen": fallen.sum(dim=1), "fell": fallen.any(dim=1), "success": torch.zeros_like(fallen[:, 0])}
+
+    def object_primitives(self, env_index: int = 0) -> dict[str, torch.Tensor]:
+        """The current object parts of one env as arrays (the mapping layer's Primitives)."""
+        raw = self._object_raw_poses()[env_index]
+        rows = self.shelf_scene.part_table(env_index)
+        obj = _quat_to_matrix(raw[[r[0] for r in rows]])
+        offset = torch.eye(4, device=raw.device).repeat(len(rows), 1, 1)
+        offset[:, :3, 3] = torch.tensor([r[4] for r in rows], device=raw.device)
+        return {
+            "kind": torch.tensor([part_kind_id(r[2]) for r in rows]),
+            "pose": obj @ offset,
+            "size": torch.tensor([r[3] for r in rows], dtype=torch.float32),
+            "label": torch.tensor([r[1] for r in rows]),
+            "instance": torch.tensor([r[0] + 1 for r in rows]),
+        }
+
+    def scene_objects(self, env_index: int = 0) -> list[dict]:
+        """Each object of one env: class name and id, position (m), yaw (rad), size (m)."""
+        raw = self._object_raw_poses()[env_index].cpu()
+        out = []
+        for j, p in enumerate(self.shelf_scene.layouts[env_index]):
+            w, x, y, z = raw[j, 3:].tolist()
+            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+            fx, fy = p.cls.footprint
+            out.append({
+                "class_name": p.cls.name, "class_id": p.label,
+                "position": [round(v, 4) for v in raw[j, :3].tolist()], "yaw": round(yaw, 4),
+                "size": [round(fx, 4), round(fy, 4), round(p.cls.height, 4)],
+            })
+        return out
+
+    def object_displacement(self) -> torch.Tensor:
+        """[B] summed planar displacement (m) of all objects since the episode started."""
+        now = self._object_raw_poses()
+        d = (now[..., :2] - self._initial_object_poses[..., :2]).norm(dim=-1)
+        return (d * self.shelf_scene.active_mask().to(self.device)).sum(dim=1)
+
+    def collision_world(self, env_index: int = 0) -> CollisionWorld:
+        """Shelf, pedestal, floor and the current objects of one env, for motion planning."""
+        prims = self.object_primitives(env_index)
+        objects = CollisionWorld(
+            kind=prims["kind"].to(self.device),
+            pose=prims["pose"].to(self.device),
+            size=prims["size"].to(self.device),
+            group=torch.zeros(len(prims["kind"]), dtype=torch.long, device=self.device),
+            names=("object",),
+        )
+        return CollisionWorld.concat([self._static_world, objects])
+
+    # ------------------------------------------------------------------ camera
+    def camera_frame(self, obs: dict | None = None) -> dict[str, torch.Tensor]:
+        """Wrist camera frame in the mapping contract: depth [B,H,W] m, labels [B,H,W] class ids
+        (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb."""
+        if obs is None:
+            obs = self.get_obs()
+        data = obs["sensor_data"][CAMERA]
+        param = obs["sensor_param"][CAMERA]
+        depth = data["depth"][..., 0].float() / 1000.0
+        seg = data["segmentation"][..., 0].long()
+        seg = seg.clamp(0, self._seg_label.shape[1] - 1)
+        labels = torch.gather(self._seg_label, 1, seg.flatten(1)).view_as(seg)
+        instances = torch.gather(self._seg_instance, 1, seg.flatten(1)).view_as(seg)
+        cam2world = param["cam2world_gl"].float() @ _GL_TO_CV.to(depth.device)
+        return {
+            "depth": depth,
+            "labels": labels,
+            "instances": instances,
+            "intrinsics": param["intrinsic_cv"].float(),
+            "cam_to_world": cam2world,
+            "rgb": data["rgb"],
+        }
+
+    def plan_camera_move(self, position, target, env_index: int = 0) -> CameraMove:
+        """Plan (not execute) a camera move of env `env_index` to look from position at target."""
+        qpos = self.agent.robot.get_qpos()[env_index]
+        return self._planner.plan(
+            qpos, torch.as_tensor(position), torch.as_tensor(target), self.collision_world(env_index)
+        )
+
+    def move_camera(self, position, target, on_waypoint=None) -> list[CameraMove]:
+        """Plan and execute camera moves for all envs (positions/targets [B, 3] or [3]).
+
+        The arm follows the interpolated joint path kinematically (joint targets held by the
+        PD drive), so objects are never disturbed; infeasible envs stay where they are.
+        `on_waypoint(k)` is called after each waypoint (e.g. to record a video frame).
+        """
+        pos = torch.as_tensor(position, dtype=torch.float32).reshape(-1, 3)
+        tgt = torch.as_tensor(target, dtype=torch.float32).reshape(-1, 3)
+        if pos.shape[0] != self.num_envs or tgt.shape[0] != self.num_envs:
+            raise ValueError(
+                f"position/target: need one row per env ({self.num_envs}), got {pos.shape[0]}/{tgt.shape[0]}"
+            )
+        moves = [self.plan_camera_move(pos[i], tgt[i], i) for i in range(self.num_envs)]
+        steps = max(m.path.shape[0] for m in moves)
+        for k in range(steps):
+            q = torch.stack([m.path[min(k, m.path.shape[0] - 1)] for m in moves]).to(self.device)
+            self._set_arm(q)
+            if on_waypoint is not None:
+                on_waypoint(k)
+        return moves
+
+    def _set_arm(self, qpos: torch.Tensor) -> None:
+        self.agent.robot.set_qpos(qpos)
+        self.agent.robot.set_qvel(torch.zeros_like(qpos))
+        robot = self.agent.robot
+        robot.set_joint_drive_targets(qpos, joints=robot.get_active_joints())
+        if self.gpu_sim_enabled:
+            self.scene._gpu_apply_all()
+            self.scene.px.gpu_update_articulation_kinematics()
+            self.scene._gpu_fetch_all()
+
+
+def sapien_pose_batch(raw: torch.Tensor) -> Pose:
+    """ManiSkill Pose from raw [B, 7] poses."""
+    return Pose.create_from_pq(raw[:, :3], raw[:, 3:])
+
+
+def make_shelf_env(
+    num_envs: int = 1,
+    obs_mode: str = "rgb+depth+segmentation",
+    render_mode: str | None = None,
+    sim_backend: str = "auto",
+    **kwargs: Any,
+) -> gym.Env:
+    """`gym.make("MEM-Shelf-v1", ...)` with the backends this machine can run.
+
+    sim_backend "auto": GPU physics when CUDA is available and num_envs > 1, else CPU.
+    Rendering uses the CUDA renderer when a GPU is present, else the CPU (lavapipe) one.
+    """
+    cuda = torch.cuda.is_available()
+    if sim_backend == "auto":
+        sim_backend = "gpu" if cuda and num_envs > 1 else "cpu"
+    return gym.make(
+        "MEM-Shelf-v1",
+        num_envs=num_envs,
+        obs_mode=obs_mode,
+        render_mode=render_mode,
+        sim_backend=sim_backend,
+        render_backend="gpu" if cuda else "cpu",
+        **kwargs,
+    )

@@ -1,0 +1,171 @@
+"""Shelf scene builder: the static shelf compartment, the robot pedestal, the floor and the
+procedural objects of each parallel environment.
+
+Kept apart from the task like ManiSkill's TableSceneBuilder. The static geometry is defined
+once (`static_boxes`) and used both to build SAPIEN actors and the planner's collision world.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+import torch
+from sapien.physx import PhysxMaterial
+
+from mani_skill.utils.building.ground import build_ground
+from mani_skill.utils.structs import Actor
+from mani_skill.envs.scene import ManiSkillScene
+
+from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
+from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.envs.layout import Placement
+
+WOOD = (0.62, 0.47, 0.32)
+PEDESTAL = (0.35, 0.35, 0.38)
+# SAPIEN builds cylinders along local x; this rotation stands them along z.
+_X_TO_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4), 0.0])
+_PARKED = np.array([3.0, 0.0])
+
+
+@dataclass(frozen=True)
+class StaticBox:
+    name: str
+    center: tuple[float, float, float]
+    size: tuple[float, float, float]
+    color: tuple[float, float, float]
+
+
+def static_boxes(shelf: ShelfGeometry) -> list[StaticBox]:
+    """Boards, walls and cabinet of the compartment, and the robot pedestal."""
+    t = shelf.thickness
+    w, d, h = shelf.width, shelf.depth, shelf.clear_height
+    y0, z0 = shelf.front_y, shelf.board_z
+    yc = y0 + d / 2
+    outer_w = w + 2 * t
+    return [
+        StaticBox("board", (0.0, yc, z0 - t / 2), (outer_w, d + t, t), WOOD),
+        StaticBox("top_board", (0.0, yc, z0 + h + t / 2), (outer_w, d + t, t), WOOD),
+        StaticBox("left_wall", (-(w + t) / 2, yc, z0 + h / 2), (t, d + t, h), WOOD),
+        StaticBox("right_wall", ((w + t) / 2, yc, z0 + h / 2), (t, d + t, h), WOOD),
+        StaticBox("back_wall", (0.0, y0 + d + t / 2, z0 + h / 2), (outer_w, t, h + 2 * t), WOOD),
+        StaticBox(
+            "cabinet",
+            (0.0, yc, (shelf.floor_z + z0 - t) / 2),
+            (outer_w, d + t, z0 - t - shelf.floor_z),
+            WOOD,
+        ),
+        StaticBox("pedestal", (0.0, 0.0, shelf.floor_z / 2 - 0.0005), (0.18, 0.18, -shelf.floor_z - 0.001), PEDESTAL),
+    ]
+
+
+def static_collision_world(shelf: ShelfGeometry, device: torch.device | str = "cpu") -> CollisionWorld:
+    """The static boxes (and the floor) as a collision world."""
+    boxes = static_boxes(shelf) + [
+        StaticBox("floor", (0.0, 0.0, shelf.floor_z - 0.05), (10.0, 10.0, 0.1), (0, 0, 0))
+    ]
+    pose = torch.eye(4).repeat(len(boxes), 1, 1)
+    pose[:, :3, 3] = torch.tensor([b.center for b in boxes])
+    return CollisionWorld(
+        kind=torch.full((len(boxes),), BOX),
+        pose=pose,
+        size=torch.tensor([b.size for b in boxes]),
+        group=torch.arange(len(boxes)),
+        names=tuple(b.name for b in boxes),
+    ).to(device)
+
+
+def _yaw_pose(x: float, y: float, z: float, yaw: float) -> sapien.Pose:
+    return sapien.Pose(p=[x, y, z], q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+class ShelfSceneBuilder:
+    """Builds the world of `MEM-Shelf-v1` into a ManiSkill scene."""
+
+    def __init__(self, scene: ManiSkillScene, shelf: ShelfGeometry):
+        self.scene = scene
+        self.shelf = shelf
+        self.material = PhysxMaterial(static_friction=0.6, dynamic_friction=0.5, restitution=0.0)
+        self.objects: list[Actor] = []
+        """One merged actor per object slot; slot j of env i holds layouts[i][j]."""
+        self.layouts: list[list[Placement]] = []
+
+    def build_static(self) -> None:
+        """Floor, pedestal and shelf (static actors with collision)."""
+        build_ground(self.scene, altitude=self.shelf.floor_z)
+        for box in static_boxes(self.shelf):
+            b = self.scene.create_actor_builder()
+            half = [s / 2 for s in box.size]
+            b.add_box_collision(half_size=half, material=self.material)
+            b.add_box_visual(half_size=half, material=sapien.render.RenderMaterial(base_color=[*box.color, 1]))
+            b.initial_pose = sapien.Pose(p=box.center)
+            b.build_static(name=box.name)
+
+    def build_objects(self, layouts: list[list[Placement]]) -> None:
+        """One dynamic actor per placement; slots beyond an env's layout hold a parked block."""
+        self.layouts = layouts
+        self.objects = []
+        slots = max(len(lay) for lay in layouts)
+        for j in range(slots):
+            per_env = []
+            for i, lay in enumerate(layouts):
+                b = self.scene.create_actor_builder()
+                if j < len(lay):
+                    p = lay[j]
+                    self._add_parts(b, p)
+                    b.initial_pose = _yaw_pose(p.x, p.y, self.shelf.board_z + 1e-3, p.yaw)
+                else:
+                    b.add_box_collision(half_size=[0.01] * 3, material=self.material)
+                    b.initial_pose = sapien.Pose(p=[*(_PARKED + [0.05 * j, 0]), self.shelf.floor_z + 0.01])
+                b.set_scene_idxs([i])
+                per_env.append(b.build(name=f"object_{j}_env_{i}"))
+            merged = Actor.merge(per_env, name=f"object_{j}")
+            self.objects.append(merged)
+
+    def _add_parts(self, b: sapien.ActorBuilder, p: Placement) -> None:
+        cls = p.cls
+        color = sapien.render.RenderMaterial(base_color=[*cls.color, 1.0], roughness=0.6)
+        for part in cls.parts:
+            offset = sapien.Pose(p=list(part.offset))
+            if part.kind == "box":
+                half = [s / 2 for s in part.size]
+                b.add_box_collision(offset, half, material=self.material, density=cls.density)
+                b.add_box_visual(offset, half, material=color)
+            else:
+                r, hl = part.size[0] / 2, part.size[2] / 2
+                b.add_cylinder_collision(offset * _X_TO_Z, r, hl, material=self.material, density=cls.density)
+                b.add_cylinder_visual(offset * _X_TO_Z, r, hl, material=color)
+
+    def placement_poses(self, env_idx: torch.Tensor) -> torch.Tensor:
+        """Initial raw poses [len(env_idx), slots, 7] (p, q wxyz) of the objects."""
+        out = torch.zeros(len(env_idx), len(self.objects), 7)
+        for k, i in enumerate(env_idx.tolist()):
+            lay = self.layouts[i]
+            for j in range(len(self.objects)):
+                if j < len(lay):
+                    p = lay[j]
+                    pose = _yaw_pose(p.x, p.y, self.shelf.board_z + 1e-3, p.yaw)
+                else:
+                    pose = sapien.Pose(p=[*(_PARKED + [0.05 * j, 0]), self.shelf.floor_z + 0.01])
+                out[k, j, :3] = torch.tensor(pose.p)
+                out[k, j, 3:] = torch.tensor(pose.q)
+        return out
+
+    def active_mask(self) -> torch.Tensor:
+        """[num_envs, slots] True where the slot holds a real object."""
+        n = len(self.objects)
+        return torch.tensor([[j < len(lay) for j in range(n)] for lay in self.layouts])
+
+    def part_table(self, env: int) -> list[tuple[int, int, str, tuple, tuple]]:
+        """(slot, label, kind, size, offset) for every part of every object of env `env`."""
+        rows = []
+        for j, p in enumerate(self.layouts[env]):
+            for part in p.cls.parts:
+                rows.append((j, p.label, part.kind, part.size, part.offset))
+        return rows
+
+
+def part_kind_id(kind: str) -> int:
+    return CYLINDER if kind == "cylinder" else BOX
+

@@ -1,0 +1,150 @@
+"""The demo episode: move the wrist camera through N views of one shelf, fuse each frame into
+the evidential belief, and write metrics, maps and an off-screen video."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from collections.abc import Iterator
+from typing import Literal
+
+import imageio.v2 as imageio
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.eval.visualize import belief_image, label_image, scalar_image, side_by_side, upscale
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.metrics import map_metrics
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views, spread_order
+
+
+@dataclass
+class DemoConfig:
+    """`mem demo`: one episode of camera views with classical evidential fusion."""
+
+    seed: int = 3
+    """Scene seed."""
+    steps: int = 12
+    """Number of views."""
+    out: Path = Path("runs/demo")
+    """Output folder (metrics.json, rollout.mp4, PNGs, belief.npz, gt.npz)."""
+    views: Literal["fixed", "random"] = "fixed"
+    """Fixed view set in spread-out order, or random actions of the 6D view space."""
+    grid: Literal["paper", "coarse"] = "paper"
+    """Map resolution: 5 mm (paper) or 1 cm (coarse)."""
+    camera_width: int = 640
+    camera_height: int = 480
+    video: bool = True
+    """Write rollout.mp4 (renders every waypoint: slower)."""
+    device: str = "cpu"
+    """Torch device of the map."""
+
+
+def shelf_grid(env, preset: str) -> GridSpec:
+    """The map grid over the env's shelf interior."""
+    return GridSpec.preset(preset, env.task_config.shelf.interior_min)
+
+
+def observation_from(frame: dict[str, torch.Tensor], device: str) -> Observation:
+    """The mapping layer's Observation from `MEMShelfEnv.camera_frame()`."""
+    return Observation(frame["depth"], frame["labels"], frame["intrinsics"], frame["cam_to_world"]).to(device)
+
+
+def view_sequence(kind: str, shelf, seed: int) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+    """Camera (position, target) pairs: the fixed set in spread order, or random actions."""
+    if kind == "fixed":
+        pos, tgt = fixed_views(shelf)
+        for i in spread_order(pos, tgt):
+            yield pos[i], tgt[i]
+    elif kind == "random":
+        space, proposer = ViewSpace(), RandomViewProposer(seed)
+        while True:
+            p, t = space.to_world(proposer.propose(), shelf)
+            yield p[0], t[0]
+    else:
+        raise ValueError(f"views={kind!r}: allowed 'fixed', 'random'")
+
+
+def _write_json_atomic(path: Path, data) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def run_demo(cfg: DemoConfig) -> list[dict]:
+    """Run the demo episode and write its artefacts; returns the per-step metrics."""
+    if cfg.steps < 1:
+        raise ValueError(f"steps={cfg.steps}: must be >= 1")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = make_shelf_env(
+        camera_width=cfg.camera_width, camera_height=cfg.camera_height, render_mode="rgb_array"
+    )
+    u = env.unwrapped
+    obs, _ = env.reset(seed=cfg.seed)
+    grid = shelf_grid(u, cfg.grid)
+    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
+    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
+    candidates = view_sequence(cfg.views, u.task_config.shelf, cfg.seed)
+
+    frames: list[np.ndarray] = []
+    gt_img = label_image(gt.semantics)
+
+    def record(_k: int) -> None:
+        cam = u.camera_frame(u.get_obs())["rgb"][0].cpu().numpy()
+        frames.append(side_by_side([u.render()[0].cpu().numpy(), cam, belief_image(belief), gt_img]))
+
+    steps: list[dict] = []
+    metrics0 = map_metrics(belief, gt)
+    for step in tqdm(range(cfg.steps), desc=f"demo seed {cfg.seed}", unit="view"):
+        position, target = next(candidates)
+        t0 = time.perf_counter()
+        move = u.move_camera(position[None], target[None], on_waypoint=record if cfg.video else None)[0]
+        if move.feasible:
+            frame = u.camera_frame(u.get_obs())
+            evidence = fuse(observation_from(frame, cfg.device), grid, fusion)
+            belief = update(belief, evidence, fusion)
+        m = map_metrics(belief, gt)
+        steps.append(
+            {
+                "step": step + 1,
+                "feasible": move.feasible,
+                "reason": move.reason,
+                "position": [round(float(v), 4) for v in position],
+                "target": [round(float(v), 4) for v in target],
+                **{k: round(v, 5) for k, v in m.items()},
+                "seconds": round(time.perf_counter() - t0, 3),
+            }
+        )
+        if cfg.video:
+            record(-1)
+        _write_json_atomic(out / "metrics.json", {"config": _jsonable(cfg), "initial": metrics0, "steps": steps})
+
+    belief.save_npz(out / "belief.npz", grid)
+    gt.save_npz(out / "gt.npz", grid)
+    imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
+    imageio.imwrite(out / "belief_uncertainty.png", upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320))
+    occ_u = belief.occupancy_uncertainty()[0].max(dim=-1).values
+    imageio.imwrite(out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320))
+    imageio.imwrite(out / "gt_semantic.png", upscale(gt_img, 320))
+    if cfg.video and frames:
+        imageio.mimsave(out / "rollout.mp4", frames, fps=8, macro_block_size=1)
+    env.close()
+    return steps
+
+
+def _jsonable(cfg: DemoConfig) -> dict:
+    d = asdict(cfg)
+    d["out"] = str(d["out"])
+    return d

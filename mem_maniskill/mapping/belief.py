@@ -1,0 +1,110 @@
+"""Belief: the evidential map, Beta occupancy per voxel and Dirichlet semantics per 2D cell.
+
+Paper Sec. III-A: occupancy O ~ Beta(alpha, beta) with mean alpha / (alpha + beta) and
+uncertainty u_o = Var[Beta]; semantics S ~ Dir(lambda_1..lambda_N) with class probabilities
+lambda_n / S and uncertainty u_s = N / S. Prior: Beta(1, 1) and Dir(1, ..., 1).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from mem_maniskill.mapping.grid import GridSpec
+
+
+@dataclass
+class Belief:
+    """alpha, beta: [B, X, Y, Z]; lam: [B, C, X, Y]. All parameters are >= 1 by construction."""
+
+    alpha: torch.Tensor
+    beta: torch.Tensor
+    lam: torch.Tensor
+
+    def __post_init__(self) -> None:
+        if self.alpha.shape != self.beta.shape or self.alpha.ndim != 4:
+            raise ValueError(
+                f"alpha/beta: need equal [B, X, Y, Z] shapes, got {tuple(self.alpha.shape)} and "
+                f"{tuple(self.beta.shape)}"
+            )
+        b, x, y, _ = self.alpha.shape
+        if self.lam.ndim != 4 or (self.lam.shape[0], *self.lam.shape[2:]) != (b, x, y):
+            raise ValueError(f"lam: need [{b}, C, {x}, {y}], got {tuple(self.lam.shape)}")
+
+    @classmethod
+    def prior(
+        cls, grid: GridSpec, num_classes: int, batch_size: int = 1, device: str | torch.device = "cpu"
+    ) -> Belief:
+        """The uninformed belief: Beta(1, 1) everywhere and Dir(1, ..., 1) in every cell."""
+        x, y, z = grid.shape
+        ones = torch.ones(batch_size, x, y, z, device=device)
+        return cls(ones, ones.clone(), torch.ones(batch_size, num_classes, x, y, device=device))
+
+    @property
+    def num_classes(self) -> int:
+        return self.lam.shape[1]
+
+    def clone(self) -> Belief:
+        return Belief(self.alpha.clone(), self.beta.clone(), self.lam.clone())
+
+    def occupancy_prob(self) -> torch.Tensor:
+        """Expected occupancy E[Beta] per voxel, [B, X, Y, Z]."""
+        return self.alpha / (self.alpha + self.beta)
+
+    def occupancy_uncertainty(self) -> torch.Tensor:
+        """u_o = Var[Beta(alpha, beta)] per voxel, [B, X, Y, Z] (0.0833 at the prior)."""
+        s = self.alpha + self.beta
+        return self.alpha * self.beta / (s * s * (s + 1.0))
+
+    def class_probs(self) -> torch.Tensor:
+        """Expected class probabilities lambda_n / S, [B, C, X, Y]."""
+        return self.lam / self.lam.sum(dim=1, keepdim=True)
+
+    def semantic_uncertainty(self) -> torch.Tensor:
+        """u_s = N / S per cell, [B, X, Y] (1 at the prior, -> 0 with evidence)."""
+        return self.num_classes / self.lam.sum(dim=1)
+
+    def occupancy_map(self) -> torch.Tensor:
+        """Hard occupancy, [B, X, Y, Z] bool: expected occupancy above 0.5."""
+        return self.alpha > self.beta
+
+    def semantic_map(self) -> torch.Tensor:
+        """Hard labels argmax_n lambda_n / S, [B, X, Y] int64 (ties go to background)."""
+        return self.lam.argmax(dim=1)
+
+    def to(self, device: str | torch.device) -> Belief:
+        return Belief(self.alpha.to(device), self.beta.to(device), self.lam.to(device))
+
+    def save_npz(self, path: str | os.PathLike, grid: GridSpec) -> None:
+        """Write `alpha`, `beta`, `lam` and the grid spec; atomic (tmp file + rename)."""
+        save_npz_atomic(
+            path,
+            alpha=self.alpha.cpu().numpy(),
+            beta=self.beta.cpu().numpy(),
+            lam=self.lam.cpu().numpy(),
+            **grid.to_dict(),
+        )
+
+    @classmethod
+    def load_npz(cls, path: str | os.PathLike) -> tuple[Belief, GridSpec]:
+        """Read a belief written by `save_npz`; raises ValueError for a malformed file."""
+        with np.load(path) as f:
+            missing = {"alpha", "beta", "lam", "origin", "voxel_size", "shape"} - set(f.files)
+            if missing:
+                raise ValueError(f"{path}: not a belief file, missing {sorted(missing)}")
+            grid = GridSpec.from_dict(f)
+            belief = cls(*(torch.from_numpy(f[k]) for k in ("alpha", "beta", "lam")))
+        if tuple(belief.alpha.shape[1:]) != grid.shape:
+            raise ValueError(f"{path}: alpha shape {tuple(belief.alpha.shape)} != grid {grid.shape}")
+        return belief, grid
+
+
+def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> None:
+    """np.savez_compressed to a temporary file, then rename, so readers never see half a file."""
+    path = os.fspath(path)
+    tmp = path + ".tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)

@@ -1,0 +1,28 @@
+# MEM-Shelf-v1 task spec: world geometry, scene distribution, wrist camera, seed splits.
+# Loaded into mem_maniskill.envs.config.ShelfTaskConfig (every key is a field there).
+shelf:
+  width: 0.80          # clear width (m), centred on x = 0
+  depth: 0.40          # clear depth (m)
+  clear_height: 0.26   # board to board above (m)
+  front_y: 0.70        # open front edge, 0.70 m from the robot base along +y
+  board_z: 0.0
+  thickness: 0.02
+  floor_z: -0.70
+scene:
+  min_objects: 15
+  max_objects: 30
+  coverage: [0.35, 0.40]   # fraction of board area covered by footprints
+  min_gap: 0.005
+  front_bias: 3.0          # large items to the front, small ones to the back
+  max_attempts: 4000
+  settle_steps: 60
+camera:
+  width: 640
+  height: 480
+  fov_y_deg: 58.0
+  near: 0.07
+  far: 1.5
+splits:               # [start, end) seed ranges, disjoint
+  train: [0, 100000]
+  val: [100000, 101000]
+  test: [200000, 201000]
