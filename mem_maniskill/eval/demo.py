@@ -103,7 +103,8 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
 
     def record(_k: int) -> None:
         cam = u.camera_frame(u.get_obs())["rgb"][0].cpu().numpy()
-        frames.append(side_by_side([u.render()[0].cpu().numpy(), cam, belief_image(belief), gt_img]))
+        maps = np.concatenate([upscale(belief_image(belief), 240), upscale(gt_img, 240)], axis=0)
+        frames.append(side_by_side([u.render()[0].cpu().numpy(), cam, maps]))
 
     steps: list[dict] = []
     metrics0 = map_metrics(belief, gt)
@@ -135,7 +136,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     gt.save_npz(out / "gt.npz", grid)
     imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
     imageio.imwrite(out / "belief_uncertainty.png", upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320))
-    occ_u = belief.occupancy_uncertainty()[0].max(dim=-1).values
+    occ_u = belief.occupancy_uncertainty()[0].mean(dim=-1)
     imageio.imwrite(out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320))
     imageio.imwrite(out / "gt_semantic.png", upscale(gt_img, 320))
     if cfg.video and frames:

@@ -33,8 +33,8 @@ class FusionConfig:
     """Evidence added to alpha for a voxel a surface point falls in."""
     free_weight: float = 1.0
     """Evidence added to beta for a voxel carved free."""
-    semantic_weight: float = 1.0
-    """Evidence added to lambda of the observed label of a 2D cell."""
+    semantic_weight: float = 10.0
+    """Evidence added to lambda of the observed label of a 2D cell (the prior's S is 15)."""
     free_margin: float = 1.0
     """A voxel is carved only when its centre lies this many half-diagonals before the surface."""
     edge_window: int = 3

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,12 +48,8 @@ class GridSpec:
         return tuple(s * self.voxel_size for s in self.shape)
 
     def centers(self, device: torch.device | str = "cpu") -> torch.Tensor:
-        """World coordinates of all voxel centres, [X, Y, Z, 3] float32."""
-        axes = [
-            self.origin[i] + (torch.arange(self.shape[i], device=device) + 0.5) * self.voxel_size
-            for i in range(3)
-        ]
-        return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).float()
+        """World coordinates of all voxel centres, [X, Y, Z, 3] float32 (cached, read-only)."""
+        return _centers(self, str(torch.device(device)))
 
     def world_to_index(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Integer voxel indices [..., 3] of world points and a mask of those inside the grid."""
@@ -82,3 +79,12 @@ class GridSpec:
             float(np.asarray(d["voxel_size"])),
             tuple(int(v) for v in np.asarray(d["shape"])),
         )
+
+
+@functools.lru_cache(maxsize=8)
+def _centers(grid: GridSpec, device: str) -> torch.Tensor:
+    axes = [
+        grid.origin[i] + (torch.arange(grid.shape[i], device=device) + 0.5) * grid.voxel_size
+        for i in range(3)
+    ]
+    return torch.stack(torch.meshgrid(*axes, indexing="ij"), dim=-1).float()

@@ -1,0 +1,134 @@
+"""Benchmarks that time our code against a reference in the same run (`mem bench ...`)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.eval.demo import observation_from, shelf_grid, view_sequence
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
+
+
+def _capture_frames(seed: int, count: int) -> tuple[list[dict], object]:
+    """Camera frames (640x480) of the first feasible views of the fixed set."""
+    env = make_shelf_env()
+    u = env.unwrapped
+    env.reset(seed=seed)
+    frames = []
+    for position, target in view_sequence("fixed", u.task_config.shelf, seed):
+        if u.move_camera(position[None], target[None])[0].feasible:
+            frames.append({k: v.clone() for k, v in u.camera_frame().items()})
+        if len(frames) == count:
+            break
+    grid = shelf_grid(u, "paper")
+    env.close()
+    return frames, grid
+
+
+def _open3d_ms(frames: list[dict], voxel_size: float, far: float) -> float:
+    import open3d as o3d
+    import open3d.core as o3c
+
+    dev = o3c.Device("CPU:0")
+    vbg = o3d.t.geometry.VoxelBlockGrid(
+        attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
+        attr_channels=((1), (1)), voxel_size=voxel_size, block_resolution=16,
+        block_count=100_000, device=dev,
+    )
+    prepared = []
+    for f in frames:
+        depth_mm = (f["depth"][0].numpy() * 1000).astype(np.uint16)
+        prepared.append((
+            o3d.t.geometry.Image(o3c.Tensor(depth_mm)),
+            o3c.Tensor(f["intrinsics"][0].double().numpy()),
+            o3c.Tensor(np.linalg.inv(f["cam_to_world"][0].double().numpy())),
+        ))
+    start = time.perf_counter()
+    for depth, k, extrinsic in prepared:
+        blocks = vbg.compute_unique_block_coordinates(depth, k, extrinsic, 1000.0, far)
+        vbg.integrate(blocks, depth, k, extrinsic, 1000.0, far)
+    return (time.perf_counter() - start) / len(prepared) * 1000
+
+
+def _ours_ms(frames: list[dict], grid, device: str, threads: int) -> float:
+    prev = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        cfg = FusionConfig()
+        obs = [observation_from(f, device) for f in frames]
+        belief = Belief.prior(grid, NUM_CLASSES, device=device)
+        belief = update(belief, fuse(obs[0], grid, cfg), cfg)  # warm-up
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        start = time.perf_counter()
+        for o in obs:
+            belief = update(belief, fuse(o, grid, cfg), cfg)
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+        return (time.perf_counter() - start) / len(obs) * 1000
+    finally:
+        torch.set_num_threads(prev)
+
+
+def bench_fusion(cfg) -> dict:
+    """Ours (Beta/Dirichlet update on the 5 mm grid) vs Open3D VoxelBlockGrid (TSDF, 5 mm)
+    integrating the same 640x480 frames."""
+    frames, grid = _capture_frames(cfg.seed, cfg.frames)
+    far = FusionConfig().far
+    threads = torch.get_num_threads()
+    ours = _ours_ms(frames, grid, cfg.device, threads)
+    ours_1 = _ours_ms(frames, grid, cfg.device, 1)
+    o3d_ms = _open3d_ms(frames, grid.voxel_size, far)
+    return {
+        "frames": len(frames),
+        "resolution": list(frames[0]["depth"].shape[1:]),
+        "voxel_size": grid.voxel_size,
+        "grid_shape": list(grid.shape),
+        "device": cfg.device,
+        "torch_threads": threads,
+        "ours_ms_per_frame": round(ours, 2),
+        "ours_ms_per_frame_1_thread": round(ours_1, 2),
+        "open3d_ms_per_frame": round(o3d_ms, 2),
+        "ratio": round(ours / o3d_ms, 3),
+    }
+
+
+def bench_env(cfg) -> dict:
+    """Reset (scene rebuild + settling) time, and seconds per camera move (plan + execute) and
+    per render of the wrist camera, at the configured camera resolution."""
+    env = make_shelf_env()
+    u = env.unwrapped
+    resets = []
+    for s in range(3):
+        t = time.perf_counter()
+        env.reset(seed=cfg.seed + s)
+        resets.append(time.perf_counter() - t)
+    plan, move, render, feasible = [], [], [], 0
+    views = view_sequence("fixed", u.task_config.shelf, cfg.seed)
+    for _ in range(cfg.frames):
+        position, target = next(views)
+        t = time.perf_counter()
+        u.plan_camera_move(position, target)
+        plan.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        feasible += u.move_camera(position[None], target[None])[0].feasible
+        move.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        u.camera_frame()
+        render.append(time.perf_counter() - t)
+    env.close()
+    return {
+        "reset_s": round(float(np.mean(resets)), 3),
+        "plan_s": round(float(np.mean(plan)), 3),
+        "move_s": round(float(np.mean(move)), 3),
+        "render_s": round(float(np.mean(render)), 3),
+        "step_s": round(float(np.mean(move) + np.mean(render)), 3),
+        "moves": cfg.frames,
+        "feasible": int(feasible),
+        "camera": [u.task_config.camera.width, u.task_config.camera.height],
+    }
