@@ -1,0 +1,50 @@
+"""The `mem` CLI: scene JSON, and a short demo writing all its artefacts."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mem_maniskill.cli import main
+
+
+def test_scene_json(capsys):
+    main(["scene", "--seed", "7", "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert data["seed"] == 7 and 15 <= data["num_objects"] <= 30
+    o = data["objects"][0]
+    assert set(o) == {"class_name", "class_id", "position", "yaw", "size"}
+    assert 1 <= o["class_id"] <= 14 and len(o["position"]) == 3
+
+
+def test_demo_writes_metrics_video_maps(tmp_path, capsys):
+    out = tmp_path / "demo"
+    main(["demo", "--seed", "3", "--steps", "3", "--out", str(out), "--grid", "coarse",
+          "--camera-width", "160", "--camera-height", "120"])
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    metrics = json.loads((out / "metrics.json").read_text())
+    steps = metrics["steps"]
+    assert [s["step"] for s in steps] == [1, 2, 3]
+    for s in steps:
+        assert {"step", "occ_miou", "sem_miou", "feasible", "seconds"} <= set(s)
+    assert steps[-1]["sem_miou"] > metrics["initial"]["sem_miou"]
+    assert steps[-1]["occ_miou"] >= metrics["initial"]["occ_miou"]
+    assert summary["sem_miou"] == steps[-1]["sem_miou"]
+    for name in ("rollout.mp4", "belief_semantic.png", "belief_uncertainty.png", "gt_semantic.png"):
+        assert (out / name).stat().st_size > 1000
+    with np.load(out / "belief.npz") as b:
+        assert b["alpha"].shape == (1, 80, 40, 26) and b["lam"].shape == (1, 15, 80, 40)
+        assert list(b["shape"]) == [80, 40, 26] and float(b["voxel_size"]) == 0.01
+    with np.load(out / "gt.npz") as g:
+        assert g["occupancy"].shape == (80, 40, 26) and g["semantics"].shape == (80, 40)
+        assert "origin" in g.files
+
+
+def test_bench_fusion_and_env_print_ratios(capsys):
+    main(["bench", "fusion", "--frames", "2"])
+    fusion = json.loads(capsys.readouterr().out)
+    assert fusion["frames"] == 2 and fusion["resolution"] == [480, 640]
+    assert fusion["ratio"] == pytest.approx(fusion["ours_ms_per_frame"] / fusion["open3d_ms_per_frame"], rel=0.02)
+    main(["bench", "env", "--frames", "2"])
+    env = json.loads(capsys.readouterr().out)
+    assert env["moves"] == 2 and env["reset_s"] > 0 and env["step_s"] > 0
