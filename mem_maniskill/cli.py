@@ -43,13 +43,19 @@ def scene(cfg: SceneConfig) -> list[dict]:
     objects = env.unwrapped.scene_objects()
     env.close()
     if cfg.json:
-        print(json.dumps({"seed": cfg.seed, "num_objects": len(objects), "objects": objects}, indent=1))
+        print(
+            json.dumps(
+                {"seed": cfg.seed, "num_objects": len(objects), "objects": objects}, indent=1
+            )
+        )
     else:
         print(f"seed {cfg.seed}: {len(objects)} objects")
         for o in objects:
             p = o["position"]
-            print(f"  {o['class_name']:16s} id {o['class_id']:2d}  x {p[0]:+.3f} y {p[1]:.3f} "
-                  f"z {p[2]:.3f}  yaw {math.degrees(o['yaw']):+7.1f} deg  size {o['size']}")
+            print(
+                f"  {o['class_name']:16s} id {o['class_id']:2d}  x {p[0]:+.3f} y {p[1]:.3f} "
+                f"z {p[2]:.3f}  yaw {math.degrees(o['yaw']):+7.1f} deg  size {o['size']}"
+            )
     return objects
 
 
@@ -58,8 +64,16 @@ def demo(cfg: DemoConfig) -> None:
 
     steps = run_demo(cfg)
     last = steps[-1]
-    print(json.dumps({"out": str(cfg.out), "steps": len(steps), "occ_miou": last["occ_miou"],
-                      "sem_miou": last["sem_miou"]}))
+    print(
+        json.dumps(
+            {
+                "out": str(cfg.out),
+                "steps": len(steps),
+                "occ_miou": last["occ_miou"],
+                "sem_miou": last["sem_miou"],
+            }
+        )
+    )
 
 
 def bench(cfg: BenchConfig) -> None:
@@ -69,7 +83,11 @@ def bench(cfg: BenchConfig) -> None:
     print(json.dumps(result, indent=1))
 
 
-COMMANDS = {"scene": (SceneConfig, scene), "demo": (DemoConfig, demo), "bench": (BenchConfig, bench)}
+COMMANDS = {
+    "scene": (SceneConfig, scene),
+    "demo": (DemoConfig, demo),
+    "bench": (BenchConfig, bench),
+}
 
 
 def main(args: list[str] | None = None) -> None:

@@ -39,7 +39,9 @@ def validate_look_at(position: torch.Tensor, target: torch.Tensor) -> None:
         if not torch.isfinite(t).all():
             raise ValueError(f"{name}: contains NaN or inf")
     if position.shape != target.shape:
-        raise ValueError(f"position {tuple(position.shape)} and target {tuple(target.shape)} differ")
+        raise ValueError(
+            f"position {tuple(position.shape)} and target {tuple(target.shape)} differ"
+        )
     ray = target - position
     dist = ray.norm(dim=-1)
     if (dist < 0.05).any():
@@ -101,9 +103,13 @@ class CameraMotionPlanner:
         return False, "ok"
 
     def plan(
-        self, current: torch.Tensor, position: torch.Tensor, target: torch.Tensor, world: CollisionWorld
+        self,
+        current: torch.Tensor,
+        position: torch.Tensor,
+        target: torch.Tensor,
+        world: CollisionWorld,
     ) -> CameraMove:
-        """Plan a move of one arm from joint config `current` [6] to look from `position` at `target`."""
+        """Plan a move from joint config `current` [6] to look from `position` at `target`."""
         dev = self.kin.device
         position, target = position.to(dev).float().view(1, 3), target.to(dev).float().view(1, 3)
         validate_look_at(position, target)
@@ -124,7 +130,9 @@ class CameraMotionPlanner:
         reason = "unreachable"
         for i in order[: int(ok.sum())].tolist():
             goal = q[i]
-            steps = max(2, int(math.ceil(float((goal - current).abs().max()) / self.cfg.max_joint_step)) + 1)
+            steps = max(
+                2, int(math.ceil(float((goal - current).abs().max()) / self.cfg.max_joint_step)) + 1
+            )
             s = torch.linspace(0, 1, steps, device=dev)[:, None]
             dense = current + s * (goal - current)
             hit, reason = self._path_collision(dense, world)

@@ -42,7 +42,10 @@ class CollisionWorld:
 
     def to(self, device: torch.device | str) -> CollisionWorld:
         return CollisionWorld(
-            self.kind.to(device), self.pose.to(device), self.size.to(device), self.group.to(device),
+            self.kind.to(device),
+            self.pose.to(device),
+            self.size.to(device),
+            self.group.to(device),
             self.names,
         )
 

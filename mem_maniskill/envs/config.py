@@ -115,7 +115,7 @@ class SeedSplits:
 
     def validate(self) -> None:
         spans = sorted((self.train, self.val, self.test))
-        for (a0, a1), (b0, _) in zip(spans, spans[1:]):
+        for (_, a1), (b0, _) in zip(spans, spans[1:]):
             if a1 > b0:
                 raise ValueError(f"splits overlap: {spans}")
         for name in ("train", "val", "test"):

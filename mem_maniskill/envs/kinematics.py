@@ -75,15 +75,25 @@ def _link_points(link: ET.Element) -> np.ndarray:
     pts = []
     for col in link.findall("collision"):
         origin = col.find("origin")
-        xyz = np.array([float(v) for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()])
-        rpy = [float(v) for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()]
+        xyz = np.array(
+            [
+                float(v)
+                for v in (origin.get("xyz", "0 0 0") if origin is not None else "0 0 0").split()
+            ]
+        )
+        rpy = [
+            float(v)
+            for v in (origin.get("rpy", "0 0 0") if origin is not None else "0 0 0").split()
+        ]
         tf = trimesh.transformations.euler_matrix(*rpy, "sxyz")
         tf[:3, 3] = xyz
         geom = col.find("geometry")[0]
         if geom.tag == "mesh":
             mesh = trimesh.load(geom.get("filename"), force="mesh")
             # Vertices alone leave long flat faces uncovered: sample the surface too.
-            p = np.concatenate([mesh.vertices, trimesh.sample.sample_surface(mesh, 4000, seed=0)[0]])
+            p = np.concatenate(
+                [mesh.vertices, trimesh.sample.sample_surface(mesh, 4000, seed=0)[0]]
+            )
         elif geom.tag == "box":
             size = np.array([float(v) for v in geom.get("size").split()])
             g = np.stack(np.meshgrid(*[np.linspace(-0.5, 0.5, 9)] * 3, indexing="ij"), -1)
@@ -128,15 +138,21 @@ class UR5Kinematics:
             centers.append(c)
             radii.append(r)
             owner += [i] * len(r)
-        self.sphere_centers = torch.tensor(np.concatenate(centers), dtype=torch.float32, device=self.device)
-        self.sphere_radii = torch.tensor(np.concatenate(radii), dtype=torch.float32, device=self.device)
+        self.sphere_centers = torch.tensor(
+            np.concatenate(centers), dtype=torch.float32, device=self.device
+        )
+        self.sphere_radii = torch.tensor(
+            np.concatenate(radii), dtype=torch.float32, device=self.device
+        )
         self.sphere_link = torch.tensor(owner, device=self.device)
         self._self_pairs = self._self_collision_pairs()
 
     def _self_collision_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
         disabled = {frozenset(p) for p in srdf_disabled_pairs()}
         # The pusher is rigid on wrist_3 and sits next to wrists 1-3 by design.
-        disabled |= {frozenset(("gripper", w)) for w in ("wrist_1_link", "wrist_2_link", "wrist_3_link")}
+        disabled |= {
+            frozenset(("gripper", w)) for w in ("wrist_1_link", "wrist_2_link", "wrist_3_link")
+        }
         ok = torch.zeros(len(LINKS), len(LINKS), dtype=torch.bool)
         for i in range(len(LINKS)):
             for j in range(i + 2, len(LINKS)):
@@ -175,7 +191,7 @@ class UR5Kinematics:
         self,
         target: torch.Tensor,
         seeds: torch.Tensor,
-        iterations: int = 120,
+        iterations: int = 40,
         damping: float = 0.02,
         pos_tol: float = 1e-3,
         rot_tol: float = 1e-2,

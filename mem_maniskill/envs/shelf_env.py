@@ -9,7 +9,6 @@ from typing import Any
 import gymnasium as gym
 import sapien
 import torch
-
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
@@ -39,9 +38,15 @@ def _quat_to_matrix(raw_pose: torch.Tensor) -> torch.Tensor:
     w, x, y, z = q.unbind(-1)
     rot = torch.stack(
         [
-            1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-            2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-            2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
+            1 - 2 * (y * y + z * z),
+            2 * (x * y - w * z),
+            2 * (x * z + w * y),
+            2 * (x * y + w * z),
+            1 - 2 * (x * x + z * z),
+            2 * (y * z - w * x),
+            2 * (x * z - w * y),
+            2 * (y * z + w * x),
+            1 - 2 * (x * x + y * y),
         ],
         dim=-1,
     ).reshape(*q.shape[:-1], 3, 3)
@@ -73,9 +78,20 @@ class MEMShelfEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["ur5_mem"]
-    SUPPORTED_OBS_MODES = ("none", "state", "state_dict", "sensor_data", "rgb", "depth",
-                           "segmentation", "rgbd", "rgb+depth", "rgb+depth+segmentation",
-                           "depth+segmentation", "rgb+segmentation")
+    SUPPORTED_OBS_MODES = (
+        "none",
+        "state",
+        "state_dict",
+        "sensor_data",
+        "rgb",
+        "depth",
+        "segmentation",
+        "rgbd",
+        "rgb+depth",
+        "rgb+depth+segmentation",
+        "depth+segmentation",
+        "rgb+segmentation",
+    )
     agent: UR5Mem
 
     def __init__(
@@ -104,8 +120,11 @@ class MEMShelfEnv(BaseEnv):
             # Each seed defines which objects exist, so a new episode rebuilds the scene.
             reconfiguration_freq = 1
         super().__init__(
-            *args, robot_uids=robot_uids, reconfiguration_freq=reconfiguration_freq,
-            num_envs=num_envs, **kwargs
+            *args,
+            robot_uids=robot_uids,
+            reconfiguration_freq=reconfiguration_freq,
+            num_envs=num_envs,
+            **kwargs,
         )
 
     # ------------------------------------------------------------------ configuration
@@ -115,7 +134,8 @@ class MEMShelfEnv(BaseEnv):
             sim_freq=100,
             control_freq=20,
             gpu_memory_config=GPUMemoryConfig(
-                found_lost_pairs_capacity=2**25, max_rigid_patch_count=2**19,
+                found_lost_pairs_capacity=2**25,
+                max_rigid_patch_count=2**19,
                 max_rigid_contact_count=2**21,
             ),
         )
@@ -125,8 +145,13 @@ class MEMShelfEnv(BaseEnv):
         cam = self.task_config.camera
         return [
             CameraConfig(
-                CAMERA, pose=sapien.Pose(), width=cam.width, height=cam.height,
-                fov=math.radians(cam.fov_y_deg), near=cam.near, far=cam.far,
+                CAMERA,
+                pose=sapien.Pose(),
+                width=cam.width,
+                height=cam.height,
+                fov=math.radians(cam.fov_y_deg),
+                near=cam.near,
+                far=cam.far,
                 mount=self.agent.robot.links_map["camera_link"],
             )
         ]
@@ -134,8 +159,9 @@ class MEMShelfEnv(BaseEnv):
     @property
     def _default_human_render_camera_configs(self):
         pose = sapien_utils.look_at([-1.05, -0.05, 0.80], [0.05, 0.72, 0.0])
-        return CameraConfig("render_camera", pose=pose, width=640, height=480, fov=1.0,
-                            near=0.05, far=10.0)
+        return CameraConfig(
+            "render_camera", pose=pose, width=640, height=480, fov=1.0, near=0.05, far=10.0
+        )
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
@@ -162,7 +188,9 @@ class MEMShelfEnv(BaseEnv):
         instance = torch.zeros((self.num_envs, max_id), dtype=torch.long)
         for link in self.agent.robot.links:
             for i, obj in enumerate(link._objs):
-                label[i if len(link._objs) > 1 else slice(None), obj.entity.per_scene_id] = IGNORE_LABEL
+                label[i if len(link._objs) > 1 else slice(None), obj.entity.per_scene_id] = (
+                    IGNORE_LABEL
+                )
         for j, actor in enumerate(self.shelf_scene.objects):
             for i, obj in enumerate(actor._objs):
                 lay = self.shelf_scene.layouts[i]
@@ -205,10 +233,12 @@ class MEMShelfEnv(BaseEnv):
         """Joint configuration [1, 6] of the home camera view (IK, cached)."""
         if not hasattr(self, "_home_qpos"):
             kin = ur5_kinematics(str(self.device))
-            from mem_maniskill.envs.kinematics import ik_seeds
             from mem_maniskill.envs.camera_motion import look_at_pose
+            from mem_maniskill.envs.kinematics import ik_seeds
 
-            seeds = torch.cat([torch.as_tensor(self.agent.keyframes["rest"].qpos)[None], ik_seeds()])
+            seeds = torch.cat(
+                [torch.as_tensor(self.agent.keyframes["rest"].qpos)[None], ik_seeds()]
+            )
             pose = look_at_pose(torch.tensor([HOME_VIEW[0]]), torch.tensor([HOME_VIEW[1]]))
             sol = kin.ik(pose, seeds)
             ok = sol.converged[0] & kin.within_limits(sol.qpos[0])
@@ -233,8 +263,14 @@ class MEMShelfEnv(BaseEnv):
         up_z = 1 - 2 * (qx * qx + qy * qy)
         x, y = poses[..., 0], poses[..., 1]
         off_board = (x.abs() > sh.width / 2) | (y < sh.front_y) | (y > sh.front_y + sh.depth)
-        fallen = active & ((z < sh.board_z - 0.02) | off_board | (up_z < math.cos(math.radians(45))))
-        return {"num_fallen": fallen.sum(dim=1), "fell": fallen.any(dim=1), "success": torch.zeros_like(fallen[:, 0])}
+        fallen = active & (
+            (z < sh.board_z - 0.02) | off_board | (up_z < math.cos(math.radians(45)))
+        )
+        return {
+            "num_fallen": fallen.sum(dim=1),
+            "fell": fallen.any(dim=1),
+            "success": torch.zeros_like(fallen[:, 0]),
+        }
 
     def object_primitives(self, env_index: int = 0) -> dict[str, torch.Tensor]:
         """The current object parts of one env as arrays (the mapping layer's Primitives)."""
@@ -243,12 +279,13 @@ class MEMShelfEnv(BaseEnv):
         obj = _quat_to_matrix(raw[[r[0] for r in rows]])
         offset = torch.eye(4, device=raw.device).repeat(len(rows), 1, 1)
         offset[:, :3, 3] = torch.tensor([r[4] for r in rows], device=raw.device)
+        dev = raw.device
         return {
-            "kind": torch.tensor([part_kind_id(r[2]) for r in rows]),
+            "kind": torch.tensor([part_kind_id(r[2]) for r in rows], device=dev),
             "pose": obj @ offset,
-            "size": torch.tensor([r[3] for r in rows], dtype=torch.float32),
-            "label": torch.tensor([r[1] for r in rows]),
-            "instance": torch.tensor([r[0] + 1 for r in rows]),
+            "size": torch.tensor([r[3] for r in rows], dtype=torch.float32, device=dev),
+            "label": torch.tensor([r[1] for r in rows], device=dev),
+            "instance": torch.tensor([r[0] + 1 for r in rows], device=dev),
         }
 
     def scene_objects(self, env_index: int = 0) -> list[dict]:
@@ -259,11 +296,15 @@ class MEMShelfEnv(BaseEnv):
             w, x, y, z = raw[j, 3:].tolist()
             yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
             fx, fy = p.cls.footprint
-            out.append({
-                "class_name": p.cls.name, "class_id": p.label,
-                "position": [round(v, 4) for v in raw[j, :3].tolist()], "yaw": round(yaw, 4),
-                "size": [round(fx, 4), round(fy, 4), round(p.cls.height, 4)],
-            })
+            out.append(
+                {
+                    "class_name": p.cls.name,
+                    "class_id": p.label,
+                    "position": [round(v, 4) for v in raw[j, :3].tolist()],
+                    "yaw": round(yaw, 4),
+                    "size": [round(fx, 4), round(fy, 4), round(p.cls.height, 4)],
+                }
+            )
         return out
 
     def object_displacement(self) -> torch.Tensor:
@@ -276,10 +317,10 @@ class MEMShelfEnv(BaseEnv):
         """Shelf, pedestal, floor and the current objects of one env, for motion planning."""
         prims = self.object_primitives(env_index)
         objects = CollisionWorld(
-            kind=prims["kind"].to(self.device),
-            pose=prims["pose"].to(self.device),
-            size=prims["size"].to(self.device),
-            group=torch.zeros(len(prims["kind"]), dtype=torch.long, device=self.device),
+            kind=prims["kind"],
+            pose=prims["pose"],
+            size=prims["size"],
+            group=torch.zeros_like(prims["kind"]),
             names=("object",),
         )
         return CollisionWorld.concat([self._static_world, objects])
@@ -311,7 +352,10 @@ class MEMShelfEnv(BaseEnv):
         """Plan (not execute) a camera move of env `env_index` to look from position at target."""
         qpos = self.agent.robot.get_qpos()[env_index]
         return self._planner.plan(
-            qpos, torch.as_tensor(position), torch.as_tensor(target), self.collision_world(env_index)
+            qpos,
+            torch.as_tensor(position),
+            torch.as_tensor(target),
+            self.collision_world(env_index),
         )
 
     def move_camera(self, position, target, on_waypoint=None) -> list[CameraMove]:
@@ -325,7 +369,8 @@ class MEMShelfEnv(BaseEnv):
         tgt = torch.as_tensor(target, dtype=torch.float32).reshape(-1, 3)
         if pos.shape[0] != self.num_envs or tgt.shape[0] != self.num_envs:
             raise ValueError(
-                f"position/target: need one row per env ({self.num_envs}), got {pos.shape[0]}/{tgt.shape[0]}"
+                f"position/target: need one row per env ({self.num_envs}), "
+                f"got {pos.shape[0]}/{tgt.shape[0]}"
             )
         moves = [self.plan_camera_move(pos[i], tgt[i], i) for i in range(self.num_envs)]
         steps = max(m.path.shape[0] for m in moves)

@@ -12,11 +12,10 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 import torch
-from sapien.physx import PhysxMaterial
-
+from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.building.ground import build_ground
 from mani_skill.utils.structs import Actor
-from mani_skill.envs.scene import ManiSkillScene
+from sapien.physx import PhysxMaterial
 
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
 from mem_maniskill.envs.config import ShelfGeometry
@@ -56,11 +55,18 @@ def static_boxes(shelf: ShelfGeometry) -> list[StaticBox]:
             (outer_w, d + t, z0 - t - shelf.floor_z),
             WOOD,
         ),
-        StaticBox("pedestal", (0.0, 0.0, shelf.floor_z / 2 - 0.0005), (0.18, 0.18, -shelf.floor_z - 0.001), PEDESTAL),
+        StaticBox(
+            "pedestal",
+            (0.0, 0.0, shelf.floor_z / 2 - 0.0005),
+            (0.18, 0.18, -shelf.floor_z - 0.001),
+            PEDESTAL,
+        ),
     ]
 
 
-def static_collision_world(shelf: ShelfGeometry, device: torch.device | str = "cpu") -> CollisionWorld:
+def static_collision_world(
+    shelf: ShelfGeometry, device: torch.device | str = "cpu"
+) -> CollisionWorld:
     """The static boxes (and the floor) as a collision world."""
     boxes = static_boxes(shelf) + [
         StaticBox("floor", (0.0, 0.0, shelf.floor_z - 0.05), (10.0, 10.0, 0.1), (0, 0, 0))
@@ -98,7 +104,9 @@ class ShelfSceneBuilder:
             b = self.scene.create_actor_builder()
             half = [s / 2 for s in box.size]
             b.add_box_collision(half_size=half, material=self.material)
-            b.add_box_visual(half_size=half, material=sapien.render.RenderMaterial(base_color=[*box.color, 1]))
+            b.add_box_visual(
+                half_size=half, material=sapien.render.RenderMaterial(base_color=[*box.color, 1])
+            )
             b.initial_pose = sapien.Pose(p=box.center)
             b.build_static(name=box.name)
 
@@ -117,7 +125,9 @@ class ShelfSceneBuilder:
                     b.initial_pose = _yaw_pose(p.x, p.y, self.shelf.board_z + 1e-3, p.yaw)
                 else:
                     b.add_box_collision(half_size=[0.01] * 3, material=self.material)
-                    b.initial_pose = sapien.Pose(p=[*(_PARKED + [0.05 * j, 0]), self.shelf.floor_z + 0.01])
+                    b.initial_pose = sapien.Pose(
+                        p=[*(_PARKED + [0.05 * j, 0]), self.shelf.floor_z + 0.01]
+                    )
                 b.set_scene_idxs([i])
                 per_env.append(b.build(name=f"object_{j}_env_{i}"))
             merged = Actor.merge(per_env, name=f"object_{j}")
@@ -134,7 +144,9 @@ class ShelfSceneBuilder:
                 b.add_box_visual(offset, half, material=color)
             else:
                 r, hl = part.size[0] / 2, part.size[2] / 2
-                b.add_cylinder_collision(offset * _X_TO_Z, r, hl, material=self.material, density=cls.density)
+                b.add_cylinder_collision(
+                    offset * _X_TO_Z, r, hl, material=self.material, density=cls.density
+                )
                 b.add_cylinder_visual(offset * _X_TO_Z, r, hl, material=color)
 
     def placement_poses(self, env_idx: torch.Tensor) -> torch.Tensor:
@@ -168,4 +180,3 @@ class ShelfSceneBuilder:
 
 def part_kind_id(kind: str) -> int:
     return CYLINDER if kind == "cylinder" else BOX
-

@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import sapien
-
 from mani_skill.agents.base_agent import BaseAgent, Keyframe
 from mani_skill.agents.controllers import PDJointPosControllerConfig
 from mani_skill.agents.registration import register_agent
@@ -70,7 +69,10 @@ def ur5_urdf_text() -> str:
         ):
             root.remove(el)
     for mesh in root.iter("mesh"):
-        mesh.set("filename", mesh.get("filename").replace("package://example-robot-data/", _share_prefix()))
+        mesh.set(
+            "filename",
+            mesh.get("filename").replace("package://example-robot-data/", _share_prefix()),
+        )
     for el in ET.parse(OVERLAY).getroot():
         root.append(el)
     root.set("name", "ur5_mem")
@@ -123,11 +125,22 @@ class UR5Mem(BaseAgent):
         joints = list(ARM_JOINTS)
         return dict(
             pd_joint_pos=PDJointPosControllerConfig(
-                joints, None, None, stiffness=2e4, damping=2e3, force_limit=500,
+                joints,
+                None,
+                None,
+                stiffness=2e4,
+                damping=2e3,
+                force_limit=500,
                 normalize_action=False,
             ),
             pd_joint_delta_pos=PDJointPosControllerConfig(
-                joints, -0.1, 0.1, stiffness=2e4, damping=2e3, force_limit=500, use_delta=True,
+                joints,
+                -0.1,
+                0.1,
+                stiffness=2e4,
+                damping=2e3,
+                force_limit=500,
+                use_delta=True,
             ),
         )
 

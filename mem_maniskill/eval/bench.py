@@ -36,18 +36,24 @@ def _open3d_ms(frames: list[dict], voxel_size: float, far: float) -> float:
 
     dev = o3c.Device("CPU:0")
     vbg = o3d.t.geometry.VoxelBlockGrid(
-        attr_names=("tsdf", "weight"), attr_dtypes=(o3c.float32, o3c.float32),
-        attr_channels=((1), (1)), voxel_size=voxel_size, block_resolution=16,
-        block_count=100_000, device=dev,
+        attr_names=("tsdf", "weight"),
+        attr_dtypes=(o3c.float32, o3c.float32),
+        attr_channels=((1), (1)),
+        voxel_size=voxel_size,
+        block_resolution=16,
+        block_count=100_000,
+        device=dev,
     )
     prepared = []
     for f in frames:
         depth_mm = (f["depth"][0].numpy() * 1000).astype(np.uint16)
-        prepared.append((
-            o3d.t.geometry.Image(o3c.Tensor(depth_mm)),
-            o3c.Tensor(f["intrinsics"][0].double().numpy()),
-            o3c.Tensor(np.linalg.inv(f["cam_to_world"][0].double().numpy())),
-        ))
+        prepared.append(
+            (
+                o3d.t.geometry.Image(o3c.Tensor(depth_mm)),
+                o3c.Tensor(f["intrinsics"][0].double().numpy()),
+                o3c.Tensor(np.linalg.inv(f["cam_to_world"][0].double().numpy())),
+            )
+        )
     start = time.perf_counter()
     for depth, k, extrinsic in prepared:
         blocks = vbg.compute_unique_block_coordinates(depth, k, extrinsic, 1000.0, far)

@@ -6,9 +6,9 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from collections.abc import Iterator
 from typing import Literal
 
 import imageio.v2 as imageio
@@ -18,7 +18,13 @@ from tqdm import tqdm
 
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
-from mem_maniskill.eval.visualize import belief_image, label_image, scalar_image, side_by_side, upscale
+from mem_maniskill.eval.visualize import (
+    belief_image,
+    label_image,
+    scalar_image,
+    side_by_side,
+    upscale,
+)
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
 from mem_maniskill.mapping.grid import GridSpec
@@ -57,7 +63,9 @@ def shelf_grid(env, preset: str) -> GridSpec:
 
 def observation_from(frame: dict[str, torch.Tensor], device: str) -> Observation:
     """The mapping layer's Observation from `MEMShelfEnv.camera_frame()`."""
-    return Observation(frame["depth"], frame["labels"], frame["intrinsics"], frame["cam_to_world"]).to(device)
+    return Observation(
+        frame["depth"], frame["labels"], frame["intrinsics"], frame["cam_to_world"]
+    ).to(device)
 
 
 def view_sequence(kind: str, shelf, seed: int) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
@@ -111,7 +119,9 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     for step in tqdm(range(cfg.steps), desc=f"demo seed {cfg.seed}", unit="view"):
         position, target = next(candidates)
         t0 = time.perf_counter()
-        move = u.move_camera(position[None], target[None], on_waypoint=record if cfg.video else None)[0]
+        move = u.move_camera(
+            position[None], target[None], on_waypoint=record if cfg.video else None
+        )[0]
         if move.feasible:
             frame = u.camera_frame(u.get_obs())
             evidence = fuse(observation_from(frame, cfg.device), grid, fusion)
@@ -130,14 +140,21 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         )
         if cfg.video:
             record(-1)
-        _write_json_atomic(out / "metrics.json", {"config": _jsonable(cfg), "initial": metrics0, "steps": steps})
+        _write_json_atomic(
+            out / "metrics.json", {"config": _jsonable(cfg), "initial": metrics0, "steps": steps}
+        )
 
     belief.save_npz(out / "belief.npz", grid)
     gt.save_npz(out / "gt.npz", grid)
     imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
-    imageio.imwrite(out / "belief_uncertainty.png", upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320))
+    imageio.imwrite(
+        out / "belief_uncertainty.png",
+        upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320),
+    )
     occ_u = belief.occupancy_uncertainty()[0].mean(dim=-1)
-    imageio.imwrite(out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320))
+    imageio.imwrite(
+        out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320)
+    )
     imageio.imwrite(out / "gt_semantic.png", upscale(gt_img, 320))
     if cfg.video and frames:
         imageio.mimsave(out / "rollout.mp4", frames, fps=8, macro_block_size=1)

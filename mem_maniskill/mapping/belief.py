@@ -8,6 +8,7 @@ lambda_n / S and uncertainty u_s = N / S. Prior: Beta(1, 1) and Dir(1, ..., 1).
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,7 +37,11 @@ class Belief:
 
     @classmethod
     def prior(
-        cls, grid: GridSpec, num_classes: int, batch_size: int = 1, device: str | torch.device = "cpu"
+        cls,
+        grid: GridSpec,
+        num_classes: int,
+        batch_size: int = 1,
+        device: str | torch.device = "cpu",
     ) -> Belief:
         """The uninformed belief: Beta(1, 1) everywhere and Dir(1, ..., 1) in every cell."""
         x, y, z = grid.shape
@@ -91,14 +96,22 @@ class Belief:
     @classmethod
     def load_npz(cls, path: str | os.PathLike) -> tuple[Belief, GridSpec]:
         """Read a belief written by `save_npz`; raises ValueError for a malformed file."""
-        with np.load(path) as f:
+        try:
+            f = np.load(path, allow_pickle=False)
+        except (OSError, ValueError, zipfile.BadZipFile) as e:
+            raise ValueError(f"{path}: not a readable belief .npz file ({e})") from e
+        with f:
+            if not hasattr(f, "files"):
+                raise ValueError(f"{path}: not a belief .npz file (a single array)")
             missing = {"alpha", "beta", "lam", "origin", "voxel_size", "shape"} - set(f.files)
             if missing:
                 raise ValueError(f"{path}: not a belief file, missing {sorted(missing)}")
             grid = GridSpec.from_dict(f)
             belief = cls(*(torch.from_numpy(f[k]) for k in ("alpha", "beta", "lam")))
         if tuple(belief.alpha.shape[1:]) != grid.shape:
-            raise ValueError(f"{path}: alpha shape {tuple(belief.alpha.shape)} != grid {grid.shape}")
+            raise ValueError(
+                f"{path}: alpha shape {tuple(belief.alpha.shape)} != grid {grid.shape}"
+            )
         return belief, grid
 
 

@@ -113,15 +113,19 @@ def fuse(obs: Observation, grid: GridSpec, config: FusionConfig | None = None) -
     depth_inf = torch.where(valid, depth, torch.full_like(depth, float("inf")))
     pad = cfg.edge_window // 2
     nearest = -F.max_pool2d(-depth_inf[:, None], cfg.edge_window, stride=1, padding=pad)[:, 0]
-    centers = grid.centers(dev).reshape(1, -1, 3)
+    # One matmul projects all voxel centres: [u z, v z, z] = K [R^T | -R^T t] [c; 1].
+    centers = grid.centers(dev).reshape(-1, 3)
     t = obs.cam_to_world.float()
-    rot, trans = t[:, :3, :3], t[:, :3, 3]
-    cam = (centers - trans[:, None]) @ rot  # world -> camera: R^T (p - t)
-    z = cam[..., 2]
-    k = obs.intrinsics.float()
+    rot_t = t[:, :3, :3].transpose(1, 2)
+    extr = torch.cat([rot_t, -(rot_t @ t[:, :3, 3:])], dim=2)
+    proj = obs.intrinsics.float() @ extr  # [B, 3, 4]
+    uvz = torch.baddbmm(
+        proj[:, None, :, 3], centers.expand(b, -1, -1), proj[:, :, :3].transpose(1, 2)
+    )
+    z = uvz[..., 2]
     zs = z.clamp(min=1e-6)
-    u = torch.round(k[:, 0, 0, None] * cam[..., 0] / zs + k[:, 0, 2, None]).long()
-    v = torch.round(k[:, 1, 1, None] * cam[..., 1] / zs + k[:, 1, 2, None]).long()
+    u = torch.round(uvz[..., 0] / zs).long()
+    v = torch.round(uvz[..., 1] / zs).long()
     in_img = (z > cfg.near) & (u >= 0) & (u < w) & (v >= 0) & (v < h)
     pix = (v.clamp(0, h - 1) * w + u.clamp(0, w - 1)) + (torch.arange(b, device=dev) * h * w)[
         :, None
@@ -138,7 +142,7 @@ def fuse(obs: Observation, grid: GridSpec, config: FusionConfig | None = None) -
     on_object = (lab > 0) & (height >= 0) & (height < grid.extent[2])
     on_board = (lab == 0) & (height > -2 * grid.voxel_size) & (height < grid.voxel_size)
     sem_ok = vflat & in_xy & (on_object | on_board)
-    key = (torch.round((height + 1.0) * 1e4).long() * _LABEL_BITS + lab.clamp(min=0))
+    key = torch.round((height + 1.0) * 1e4).long() * _LABEL_BITS + lab.clamp(min=0)
     cell = (torch.arange(b, device=dev) * nx * ny)[:, None] + idx[..., 0] * ny + idx[..., 1]
     best = torch.full((b * nx * ny,), -1, dtype=torch.long, device=dev)
     best.scatter_reduce_(0, cell[sem_ok], key[sem_ok], reduce="amax")
@@ -156,7 +160,8 @@ def update(belief: Belief, evidence: Evidence, config: FusionConfig | None = Non
         )
     if int(evidence.semantic.max()) >= belief.num_classes:
         raise ValueError(
-            f"evidence.semantic: label {int(evidence.semantic.max())} outside 0..{belief.num_classes - 1}"
+            f"evidence.semantic: label {int(evidence.semantic.max())} outside "
+            f"0..{belief.num_classes - 1}"
         )
     alpha = belief.alpha + cfg.occupied_weight * evidence.occupied.float()
     beta = belief.beta + cfg.free_weight * evidence.free.float()

@@ -26,7 +26,6 @@ def ece(confidence: torch.Tensor, correct: torch.Tensor, bins: int = 10) -> floa
     c = confidence.reshape(-1).double()
     ok = correct.reshape(-1).double()
     b = torch.clamp((c * bins).long(), max=bins - 1)
-    count = torch.bincount(b, minlength=bins).double()
     conf_sum = torch.bincount(b, weights=c, minlength=bins)
     acc_sum = torch.bincount(b, weights=ok, minlength=bins)
     return float((conf_sum - acc_sum).abs().sum() / max(c.numel(), 1))

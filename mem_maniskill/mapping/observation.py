@@ -29,7 +29,9 @@ class Observation:
         if tuple(self.labels.shape) != (b, h, w):
             raise ValueError(f"labels: shape {tuple(self.labels.shape)} != depth's {(b, h, w)}")
         if tuple(self.intrinsics.shape) != (b, 3, 3):
-            raise ValueError(f"intrinsics: expected [{b}, 3, 3], got {tuple(self.intrinsics.shape)}")
+            raise ValueError(
+                f"intrinsics: expected [{b}, 3, 3], got {tuple(self.intrinsics.shape)}"
+            )
         if tuple(self.cam_to_world.shape) != (b, 4, 4):
             raise ValueError(
                 f"cam_to_world: expected [{b}, 4, 4], got {tuple(self.cam_to_world.shape)}"
@@ -45,5 +47,6 @@ class Observation:
         return self.depth.shape[0]
 
     def to(self, device: torch.device | str) -> Observation:
-        return Observation(*(t.to(device) for t in (self.depth, self.labels, self.intrinsics,
-                                                     self.cam_to_world)))
+        return Observation(
+            *(t.to(device) for t in (self.depth, self.labels, self.intrinsics, self.cam_to_world))
+        )

@@ -30,13 +30,17 @@ class ViewSpace:
     def boxes(self, shelf: ShelfGeometry) -> tuple[torch.Tensor, torch.Tensor]:
         """(low, high) corners [6] of the camera box followed by the target box (world, m)."""
         lo, hi = [], []
-        for size, (dy, dz) in ((self.camera_size, self.camera_offset),
-                               (self.target_size, self.target_offset)):
+        for size, (dy, dz) in (
+            (self.camera_size, self.camera_offset),
+            (self.target_size, self.target_offset),
+        ):
             lo += [-size[0] / 2, shelf.front_y + dy, shelf.board_z + dz]
             hi += [size[0] / 2, shelf.front_y + dy + size[1], shelf.board_z + dz + size[2]]
         return torch.tensor(lo), torch.tensor(hi)
 
-    def to_world(self, action: torch.Tensor, shelf: ShelfGeometry) -> tuple[torch.Tensor, torch.Tensor]:
+    def to_world(
+        self, action: torch.Tensor, shelf: ShelfGeometry
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """Normalised actions [B, 6] -> camera positions [B, 3] and look-at targets [B, 3]."""
         action = torch.as_tensor(action, dtype=torch.float32)
         if action.ndim == 1:
@@ -46,19 +50,28 @@ class ViewSpace:
         if not torch.isfinite(action).all():
             raise ValueError("action: contains NaN or inf")
         if (action.abs() > 1 + 1e-6).any():
-            raise ValueError(f"action: components must lie in [-1, 1], got max |a| = {float(action.abs().max()):.3f}")
+            raise ValueError(
+                "action: components must lie in [-1, 1], got max |a| = "
+                f"{float(action.abs().max()):.3f}"
+            )
         lo, hi = self.boxes(shelf)
         world = lo + (action + 1) / 2 * (hi - lo)
         return world[:, :3], world[:, 3:]
 
-    def to_action(self, position: torch.Tensor, target: torch.Tensor, shelf: ShelfGeometry) -> torch.Tensor:
+    def to_action(
+        self, position: torch.Tensor, target: torch.Tensor, shelf: ShelfGeometry
+    ) -> torch.Tensor:
         """Inverse of `to_world`; positions outside the boxes map outside [-1, 1]."""
         lo, hi = self.boxes(shelf)
-        world = torch.cat([torch.as_tensor(position).reshape(-1, 3), torch.as_tensor(target).reshape(-1, 3)], -1)
+        world = torch.cat(
+            [torch.as_tensor(position).reshape(-1, 3), torch.as_tensor(target).reshape(-1, 3)], -1
+        )
         return (world.float() - lo) / (hi - lo) * 2 - 1
 
 
-def fixed_views(shelf: ShelfGeometry, rows: int = 10, cols: int = 10) -> tuple[torch.Tensor, torch.Tensor]:
+def fixed_views(
+    shelf: ShelfGeometry, rows: int = 10, cols: int = 10
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The fixed view set: positions [rows*cols*3, 3] and targets [same, 3] (world, m).
 
     Positions lie on an arc (radius 0.45 m around the compartment centre) spanning +-40 deg,
@@ -83,7 +96,9 @@ def fixed_views(shelf: ShelfGeometry, rows: int = 10, cols: int = 10) -> tuple[t
     return torch.tensor(pos), torch.tensor(tgt)
 
 
-def spread_order(position: torch.Tensor, target: torch.Tensor, start: int | None = None) -> list[int]:
+def spread_order(
+    position: torch.Tensor, target: torch.Tensor, start: int | None = None
+) -> list[int]:
     """Farthest-point order of views (positions and targets, metres), from the middle view.
 
     Taking views in this order covers the set evenly after a few steps; deterministic.

@@ -19,8 +19,23 @@ def test_scene_json(capsys):
 
 def test_demo_writes_metrics_video_maps(tmp_path, capsys):
     out = tmp_path / "demo"
-    main(["demo", "--seed", "3", "--steps", "3", "--out", str(out), "--grid", "coarse",
-          "--camera-width", "160", "--camera-height", "120"])
+    main(
+        [
+            "demo",
+            "--seed",
+            "3",
+            "--steps",
+            "3",
+            "--out",
+            str(out),
+            "--grid",
+            "coarse",
+            "--camera-width",
+            "160",
+            "--camera-height",
+            "120",
+        ]
+    )
     summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     metrics = json.loads((out / "metrics.json").read_text())
     steps = metrics["steps"]
@@ -44,7 +59,9 @@ def test_bench_fusion_and_env_print_ratios(capsys):
     main(["bench", "fusion", "--frames", "2"])
     fusion = json.loads(capsys.readouterr().out)
     assert fusion["frames"] == 2 and fusion["resolution"] == [480, 640]
-    assert fusion["ratio"] == pytest.approx(fusion["ours_ms_per_frame"] / fusion["open3d_ms_per_frame"], rel=0.02)
+    assert fusion["ratio"] == pytest.approx(
+        fusion["ours_ms_per_frame"] / fusion["open3d_ms_per_frame"], rel=0.02
+    )
     main(["bench", "env", "--frames", "2"])
     env = json.loads(capsys.readouterr().out)
     assert env["moves"] == 2 and env["reset_s"] > 0 and env["step_s"] > 0

@@ -33,7 +33,9 @@ def _camera(position, target, w=160, h=120, fov_deg=58.0):
 def _render_box(pose, k, w=160, h=120):
     """Exact depth and labels of the box (label 3) on a board (z = 0, label 0)."""
     v, u = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
-    dirs_cam = torch.stack([(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], torch.ones_like(u)], -1)
+    dirs_cam = torch.stack(
+        [(u - k[0, 2]) / k[0, 0], (v - k[1, 2]) / k[1, 1], torch.ones_like(u)], -1
+    )
     dirs = dirs_cam @ pose[:3, :3].T
     origin = pose[:3, 3]
     lo, hi = BOX_CENTER - BOX_SIZE / 2, BOX_CENTER + BOX_SIZE / 2
@@ -62,12 +64,17 @@ def _obs(position, target):
 def _gt():
     pose = torch.eye(4)
     pose[:3, 3] = BOX_CENTER
-    prims = Primitives(torch.tensor([BOX]), pose[None], BOX_SIZE[None], torch.tensor([3]), torch.tensor([1]))
+    prims = Primitives(
+        torch.tensor([BOX]), pose[None], BOX_SIZE[None], torch.tensor([3]), torch.tensor([1])
+    )
     return ground_truth(prims, GRID)
 
 
-VIEWS = [((0.0, 0.45, 0.2), (0.05, 0.9, 0.05)), ((0.3, 0.5, 0.15), (0.0, 0.9, 0.05)),
-         ((-0.3, 0.5, 0.25), (0.1, 0.9, 0.0))]
+VIEWS = [
+    ((0.0, 0.45, 0.2), (0.05, 0.9, 0.05)),
+    ((0.3, 0.5, 0.15), (0.0, 0.9, 0.05)),
+    ((-0.3, 0.5, 0.25), (0.1, 0.9, 0.0)),
+]
 
 
 def _dilate(mask, r=1):
@@ -86,7 +93,9 @@ def test_known_box_lands_in_its_voxels():
     c = GRID.index_to_world(torch.nonzero(occ))
     front = BOX_CENTER[1] - BOX_SIZE[1] / 2
     top = BOX_CENTER[2] + BOX_SIZE[2] / 2
-    near_face = ((c[:, 1] - front).abs() <= GRID.voxel_size) | ((c[:, 2] - top).abs() <= GRID.voxel_size)
+    near_face = ((c[:, 1] - front).abs() <= GRID.voxel_size) | (
+        (c[:, 2] - top).abs() <= GRID.voxel_size
+    )
     assert bool(near_face.all())
 
 
@@ -129,8 +138,12 @@ def test_update_accumulates_evidence_and_uncertainty_drops():
 
 def test_batched_equals_single():
     o1, o2 = _obs(*VIEWS[0]), _obs(*VIEWS[1])
-    both = Observation(*(torch.cat([getattr(o1, n), getattr(o2, n)]) for n in
-                         ("depth", "labels", "intrinsics", "cam_to_world")))
+    both = Observation(
+        *(
+            torch.cat([getattr(o1, n), getattr(o2, n)])
+            for n in ("depth", "labels", "intrinsics", "cam_to_world")
+        )
+    )
     ev = fuse(both, GRID)
     e2 = fuse(o2, GRID)
     assert torch.equal(ev.occupied[1], e2.occupied[0])

@@ -7,7 +7,13 @@ import torch
 
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import BOX, CYLINDER, Primitives, ground_truth, load_ground_truth
+from mem_maniskill.mapping.ground_truth import (
+    BOX,
+    CYLINDER,
+    Primitives,
+    ground_truth,
+    load_ground_truth,
+)
 from mem_maniskill.mapping.metrics import ece, miou
 
 GRID = GridSpec.preset("paper", (-0.4, 0.7, 0.0))
@@ -36,8 +42,13 @@ def _prims(kinds, centers, sizes, yaws, labels):
         p[:3, 3] = torch.tensor(c)
         poses.append(p)
     n = len(kinds)
-    return Primitives(torch.tensor(kinds), torch.stack(poses), torch.tensor(sizes), torch.tensor(labels),
-                      torch.arange(1, n + 1))
+    return Primitives(
+        torch.tensor(kinds),
+        torch.stack(poses),
+        torch.tensor(sizes),
+        torch.tensor(labels),
+        torch.arange(1, n + 1),
+    )
 
 
 def test_ground_truth_volumes_and_top_down_labels():
@@ -75,8 +86,8 @@ def test_belief_statistics_and_npz_round_trip(tmp_path):
     b.save_npz(tmp_path / "b.npz", grid)
     b2, g2 = Belief.load_npz(tmp_path / "b.npz")
     assert g2 == grid and torch.equal(b2.alpha, b.alpha) and torch.equal(b2.lam, b.lam)
-    torch.save({}, tmp_path / "bad.npz")
-    with pytest.raises(Exception):
+    (tmp_path / "bad.npz").write_bytes(b"not a zip file")
+    with pytest.raises(ValueError, match="belief"):
         Belief.load_npz(tmp_path / "bad.npz")
 
 
