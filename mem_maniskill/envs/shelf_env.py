@@ -78,20 +78,6 @@ class MEMShelfEnv(BaseEnv):
     """
 
     SUPPORTED_ROBOTS = ["ur5_mem"]
-    SUPPORTED_OBS_MODES = (
-        "none",
-        "state",
-        "state_dict",
-        "sensor_data",
-        "rgb",
-        "depth",
-        "segmentation",
-        "rgbd",
-        "rgb+depth",
-        "rgb+depth+segmentation",
-        "depth+segmentation",
-        "rgb+segmentation",
-    )
     agent: UR5Mem
 
     def __init__(
@@ -213,12 +199,14 @@ class MEMShelfEnv(BaseEnv):
             self._set_arm(qpos)
 
     def reset(self, seed=None, options=None):
-        super().reset(seed=seed, options=options)
+        """ManiSkill reset, then settle the placed objects before the first observation."""
+        _, info = super().reset(seed=seed, options=options)
         self._settle(self.task_config.scene.settle_steps)
         self._initial_object_poses = self._object_raw_poses().clone()
-        obs = self.get_obs(self.get_info())
+        info = {"reconfigure": info["reconfigure"]} | self.get_info()
+        obs = self.get_obs(info)
         self._last_obs = obs
-        return obs, {"reconfigure": True} | self.get_info()
+        return obs, info
 
     def _settle(self, steps: int) -> None:
         """Run physics with the arm held so placed objects come to rest."""

@@ -9,9 +9,11 @@ import torch
 
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
-from mem_maniskill.eval.demo import observation_from, shelf_grid, view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.views import view_sequence
 
 
 def _capture_frames(seed: int, count: int) -> tuple[list[dict], object]:
@@ -25,7 +27,7 @@ def _capture_frames(seed: int, count: int) -> tuple[list[dict], object]:
             frames.append({k: v.clone() for k, v in u.camera_frame().items()})
         if len(frames) == count:
             break
-    grid = shelf_grid(u, "paper")
+    grid = GridSpec.preset("paper", u.task_config.shelf.interior_min)
     env.close()
     return frames, grid
 
@@ -66,7 +68,7 @@ def _ours_ms(frames: list[dict], grid, device: str, threads: int) -> float:
     torch.set_num_threads(threads)
     try:
         cfg = FusionConfig()
-        obs = [observation_from(f, device) for f in frames]
+        obs = [Observation.from_frame(f, device) for f in frames]
         belief = Belief.prior(grid, NUM_CLASSES, device=device)
         belief = update(belief, fuse(obs[0], grid, cfg), cfg)  # warm-up
         if device.startswith("cuda"):

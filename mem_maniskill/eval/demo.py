@@ -6,14 +6,12 @@ from __future__ import annotations
 import json
 import os
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
 
 import imageio.v2 as imageio
 import numpy as np
-import torch
 from tqdm import tqdm
 
 from mem_maniskill.envs.catalogue import NUM_CLASSES
@@ -31,7 +29,7 @@ from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views, spread_order
+from mem_maniskill.planning.views import view_sequence
 
 
 @dataclass
@@ -56,33 +54,6 @@ class DemoConfig:
     """Torch device of the map."""
 
 
-def shelf_grid(env, preset: str) -> GridSpec:
-    """The map grid over the env's shelf interior."""
-    return GridSpec.preset(preset, env.task_config.shelf.interior_min)
-
-
-def observation_from(frame: dict[str, torch.Tensor], device: str) -> Observation:
-    """The mapping layer's Observation from `MEMShelfEnv.camera_frame()`."""
-    return Observation(
-        frame["depth"], frame["labels"], frame["intrinsics"], frame["cam_to_world"]
-    ).to(device)
-
-
-def view_sequence(kind: str, shelf, seed: int) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
-    """Camera (position, target) pairs: the fixed set in spread order, or random actions."""
-    if kind == "fixed":
-        pos, tgt = fixed_views(shelf)
-        for i in spread_order(pos, tgt):
-            yield pos[i], tgt[i]
-    elif kind == "random":
-        space, proposer = ViewSpace(), RandomViewProposer(seed)
-        while True:
-            p, t = space.to_world(proposer.propose(), shelf)
-            yield p[0], t[0]
-    else:
-        raise ValueError(f"views={kind!r}: allowed 'fixed', 'random'")
-
-
 def _write_json_atomic(path: Path, data) -> None:
     tmp = path.with_suffix(path.suffix + ".tmp")
     tmp.write_text(json.dumps(data, indent=1))
@@ -100,7 +71,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     )
     u = env.unwrapped
     obs, _ = env.reset(seed=cfg.seed)
-    grid = shelf_grid(u, cfg.grid)
+    grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
     belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
     fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
@@ -124,7 +95,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         )[0]
         if move.feasible:
             frame = u.camera_frame(u.get_obs())
-            evidence = fuse(observation_from(frame, cfg.device), grid, fusion)
+            evidence = fuse(Observation.from_frame(frame, cfg.device), grid, fusion)
             belief = update(belief, evidence, fusion)
         m = map_metrics(belief, gt)
         steps.append(

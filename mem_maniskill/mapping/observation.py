@@ -42,6 +42,16 @@ class Observation:
         if (self.depth < 0).any():
             raise ValueError("depth: negative values (use 0 for no return)")
 
+    @classmethod
+    def from_frame(
+        cls, frame: dict[str, torch.Tensor], device: torch.device | str = "cpu"
+    ) -> Observation:
+        """From a dict with `depth`, `labels`, `intrinsics`, `cam_to_world` (extra keys ignored),
+        e.g. `MEMShelfEnv.camera_frame()`."""
+        return cls(*(frame[k] for k in ("depth", "labels", "intrinsics", "cam_to_world"))).to(
+            device
+        )
+
     @property
     def batch_size(self) -> int:
         return self.depth.shape[0]

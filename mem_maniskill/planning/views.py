@@ -9,6 +9,7 @@ on a curved 10 x 10 grid in front of the shelf times 3 look-at targets (left, ce
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import torch
@@ -123,3 +124,20 @@ class RandomViewProposer:
 
     def propose(self, batch_size: int = 1) -> torch.Tensor:
         return torch.rand(batch_size, 6, generator=self.gen) * 2 - 1
+
+
+def view_sequence(
+    kind: str, shelf: ShelfGeometry, seed: int
+) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+    """Camera (position, target) pairs: the fixed set in spread order, or random actions."""
+    if kind == "fixed":
+        pos, tgt = fixed_views(shelf)
+        for i in spread_order(pos, tgt):
+            yield pos[i], tgt[i]
+    elif kind == "random":
+        space, proposer = ViewSpace(), RandomViewProposer(seed)
+        while True:
+            p, t = space.to_world(proposer.propose(), shelf)
+            yield p[0], t[0]
+    else:
+        raise ValueError(f"views={kind!r}: allowed 'fixed', 'random'")

@@ -9,10 +9,12 @@ import torch
 from mem_maniskill.envs.camera_motion import look_at_pose
 from mem_maniskill.envs.catalogue import IGNORE_LABEL, NUM_CLASSES
 from mem_maniskill.envs.kinematics import ik_seeds, ur5_kinematics
-from mem_maniskill.eval.demo import observation_from, shelf_grid, view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse, update
+from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.views import view_sequence
 
 
 def _dilate(mask, r=1):
@@ -52,7 +54,7 @@ def test_ik_solutions_reach_the_pose():
 def test_fused_views_land_on_ground_truth(shelf_env):
     u = shelf_env.unwrapped
     shelf_env.reset(seed=3)
-    grid = shelf_grid(u, "coarse")
+    grid = GridSpec.preset("coarse", u.task_config.shelf.interior_min)
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
     belief = Belief.prior(grid, NUM_CLASSES)
     views = view_sequence("fixed", u.task_config.shelf, 3)
@@ -65,7 +67,7 @@ def test_fused_views_land_on_ground_truth(shelf_env):
             continue
         frame = u.camera_frame()
         assert (frame["labels"] >= IGNORE_LABEL).all() and (frame["labels"] < NUM_CLASSES).all()
-        ev = fuse(observation_from(frame, "cpu"), grid)
+        ev = fuse(Observation.from_frame(frame), grid)
         assert not (ev.free[0] & inner).any(), "carved space inside an object"
         occupied_ever |= ev.occupied[0]
         belief = update(belief, ev)
