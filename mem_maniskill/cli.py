@@ -9,6 +9,9 @@ from typing import Literal
 
 import tyro
 
+from mem_maniskill.cnabu.generate import GenerateConfig
+from mem_maniskill.cnabu.train import TrainConfig
+from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
 
 
@@ -83,9 +86,44 @@ def bench(cfg: BenchConfig) -> None:
     print(json.dumps(result, indent=1))
 
 
+def generate(cfg: GenerateConfig) -> None:
+    from mem_maniskill.cnabu.generate import generate as run
+
+    manifest = run(cfg)
+    print(json.dumps({"out": str(cfg.out), **manifest["counts"], "complete": manifest["complete"]}))
+
+
+def train_cnabu(cfg: TrainConfig) -> None:
+    from mem_maniskill.cnabu.train import train
+
+    result = train(cfg)
+    print(
+        json.dumps({"out": result["out"], "best_val": result["best_val"], **result["history"][-1]})
+    )
+
+
+def eval_belief(cfg: EvalBeliefConfig) -> None:
+    from mem_maniskill.eval.belief_eval import eval_belief as run
+
+    result = run(cfg)
+    if cfg.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(f"seeds {result['seeds']}, {result['views']} views, grid {result['grid']}")
+        for name in cfg.updater:
+            r = result[name]
+            print(
+                f"  {name:10s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "
+                f"occ ECE {r['occ_ece']:.4f}  sem ECE {r['sem_ece']:.4f}  {r['ms_per_update']:.1f} ms/update"
+            )
+
+
 COMMANDS = {
     "scene": (SceneConfig, scene),
     "demo": (DemoConfig, demo),
+    "generate": (GenerateConfig, generate),
+    "train-cnabu": (TrainConfig, train_cnabu),
+    "eval-belief": (EvalBeliefConfig, eval_belief),
     "bench": (BenchConfig, bench),
 }
 

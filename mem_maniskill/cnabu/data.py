@@ -1,0 +1,138 @@
+"""CNABU datasets on disk: HDF5 shards of scenes, each with its ground truth and a sequence
+of view evidences, plus a JSON manifest (seeds, config, counts).
+
+Layout of a shard file `shard_NNNNN.h5`: one group per scene `scene_<seed>` holding
+`gt_occupancy` [X,Y,Z] bool, `gt_semantics` [X,Y] uint8, `ev_occupied` / `ev_free`
+[K,X,Y,Z] bool, `ev_semantic` [K,X,Y] int8 (-1 unseen), `actions` [K,6]; attributes `seed`.
+Shards are written to a temporary name and renamed when complete, so a crashed run leaves
+no half shard and a rerun resumes with the missing ones.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+
+from mem_maniskill.mapping.fusion import Evidence
+from mem_maniskill.mapping.grid import GridSpec
+
+MANIFEST = "manifest.json"
+FORMAT_VERSION = 1
+
+
+@dataclass
+class SceneRecord:
+    """One scene: ground truth and the evidence of K views, as numpy arrays."""
+
+    seed: int
+    gt_occupancy: np.ndarray
+    gt_semantics: np.ndarray
+    ev_occupied: np.ndarray
+    ev_free: np.ndarray
+    ev_semantic: np.ndarray
+    actions: np.ndarray
+
+    @property
+    def num_views(self) -> int:
+        return int(self.ev_occupied.shape[0])
+
+    def evidence(self, k: int) -> Evidence:
+        """Evidence of view k as batched torch tensors (batch 1)."""
+        return Evidence(
+            torch.from_numpy(self.ev_occupied[k])[None],
+            torch.from_numpy(self.ev_free[k])[None],
+            torch.from_numpy(self.ev_semantic[k].astype(np.int64))[None],
+        )
+
+
+def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
+    """Write scenes to `path` atomically (temporary file, then rename)."""
+    tmp = path.with_suffix(".h5.tmp")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format_version"] = FORMAT_VERSION
+        for k, v in grid.to_dict().items():
+            f.attrs[k] = v
+        for r in records:
+            g = f.create_group(f"scene_{r.seed}")
+            g.attrs["seed"] = r.seed
+            opts = dict(compression="gzip", compression_opts=4)
+            g.create_dataset("gt_occupancy", data=r.gt_occupancy, **opts)
+            g.create_dataset("gt_semantics", data=r.gt_semantics.astype(np.uint8), **opts)
+            g.create_dataset("ev_occupied", data=r.ev_occupied, **opts)
+            g.create_dataset("ev_free", data=r.ev_free, **opts)
+            g.create_dataset("ev_semantic", data=r.ev_semantic.astype(np.int8), **opts)
+            g.create_dataset("actions", data=r.actions.astype(np.float32))
+    os.replace(tmp, path)
+
+
+def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
+    """Read every scene of a shard; raises ValueError for a corrupt or foreign file."""
+    try:
+        f = h5py.File(path, "r")
+    except OSError as e:
+        raise ValueError(f"{path}: not a readable HDF5 shard ({e})") from e
+    with f:
+        if f.attrs.get("format_version") != FORMAT_VERSION:
+            raise ValueError(
+                f"{path}: format_version {f.attrs.get('format_version')} != {FORMAT_VERSION}"
+            )
+        grid = GridSpec.from_dict(f.attrs)
+        out = []
+        for name in sorted(f):
+            g = f[name]
+            out.append(
+                SceneRecord(
+                    int(g.attrs["seed"]),
+                    g["gt_occupancy"][()],
+                    g["gt_semantics"][()],
+                    g["ev_occupied"][()],
+                    g["ev_free"][()],
+                    g["ev_semantic"][()],
+                    g["actions"][()],
+                )
+            )
+    return grid, out
+
+
+def write_manifest(root: Path, data: dict) -> None:
+    tmp = root / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, root / MANIFEST)
+
+
+def read_manifest(root: Path) -> dict:
+    path = Path(root) / MANIFEST
+    if not path.is_file():
+        raise FileNotFoundError(f"{root}: no {MANIFEST}; generate data with `mem generate`")
+    return json.loads(path.read_text())
+
+
+class SceneDataset:
+    """All scenes of a generated dataset folder, loaded into memory (they are small)."""
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+        self.manifest = read_manifest(self.root)
+        self.grid = GridSpec.from_dict(self.manifest["grid"])
+        self.num_classes = int(self.manifest["num_classes"])
+        self.records: list[SceneRecord] = []
+        for shard in self.manifest["shards"]:
+            grid, recs = read_shard(self.root / shard)
+            if grid != self.grid:
+                raise ValueError(f"{shard}: grid {grid} differs from the manifest's {self.grid}")
+            self.records += recs
+        if not self.records:
+            raise ValueError(f"{root}: the dataset holds no scenes")
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def __iter__(self) -> Iterator[SceneRecord]:
+        return iter(self.records)

@@ -1,0 +1,217 @@
+"""`mem generate`: CNABU training data from the real task, in parallel worker processes.
+
+Each scene of a split (seeds from `tasks/shelf.yaml`) is reset, then the camera visits a
+sequence of feasible views, a mix of random actions of the RL view space and views of the
+fixed set; each view's evidence (classical sensor model) and the exact ground truth are
+stored. Shards are atomic and the run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from mem_maniskill.cnabu.data import (
+    SceneRecord,
+    read_manifest,
+    read_shard,
+    write_manifest,
+    write_shard,
+)
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views
+
+
+@dataclass
+class GenerateConfig:
+    """`mem generate`: scenes of one split -> HDF5 shards + manifest."""
+
+    split: Literal["train", "val", "test"] = "train"
+    scenes: int = 100
+    """Number of scenes, the first seeds of the split's range."""
+    out: Path = Path("data/cnabu/train")
+    workers: int = 2
+    """Worker processes (one env each)."""
+    views: int = 12
+    """Feasible views per scene."""
+    random_fraction: float = 0.5
+    """Share of views drawn from the continuous action space (the rest from the fixed set)."""
+    max_tries: int = 60
+    """Camera poses tried per scene before giving up on reaching `views`."""
+    grid: Literal["paper", "coarse"] = "coarse"
+    camera_width: int = 320
+    camera_height: int = 240
+    scenes_per_shard: int = 10
+
+    def validate(self) -> None:
+        if self.scenes < 1:
+            raise ValueError(f"scenes={self.scenes}: must be >= 1")
+        if self.workers < 1:
+            raise ValueError(f"workers={self.workers}: must be >= 1")
+        if self.views < 1 or self.max_tries < self.views:
+            raise ValueError(
+                f"views={self.views}, max_tries={self.max_tries}: need 1 <= views <= max_tries"
+            )
+        if not 0.0 <= self.random_fraction <= 1.0:
+            raise ValueError(f"random_fraction={self.random_fraction}: allowed 0..1")
+
+    def identity(self) -> dict:
+        """Fields that must match for a resumed run to extend the same dataset."""
+        d = asdict(self)
+        for k in ("out", "workers", "scenes"):
+            d.pop(k)
+        return d
+
+
+_ENV = None
+
+
+def _worker_env(cfg: GenerateConfig):
+    global _ENV
+    if _ENV is None:
+        torch.set_num_threads(1)
+        from mem_maniskill.envs.shelf_env import make_shelf_env
+
+        _ENV = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
+    return _ENV
+
+
+def view_candidates(
+    seed: int, cfg: GenerateConfig, shelf
+) -> list[tuple[np.ndarray, torch.Tensor, torch.Tensor]]:
+    """The deterministic list of (action, position, target) tried for a scene."""
+    rng = np.random.RandomState(seed + 7919)
+    proposer = RandomViewProposer(seed)
+    space = ViewSpace()
+    fpos, ftgt = fixed_views(shelf)
+    out = []
+    for _ in range(cfg.max_tries):
+        if rng.rand() < cfg.random_fraction:
+            a = proposer.propose()
+            p, t = space.to_world(a, shelf)
+            out.append((a[0].numpy(), p[0], t[0]))
+        else:
+            i = rng.randint(len(fpos))
+            a = space.to_action(fpos[i], ftgt[i], shelf)[0].clamp(-1, 1)
+            out.append((a.numpy(), fpos[i], ftgt[i]))
+    return out
+
+
+def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
+    """Reset scene `seed`, visit views until `cfg.views` are feasible, return the record."""
+    env = _worker_env(cfg)
+    u = env.unwrapped
+    env.reset(seed=seed)
+    grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
+    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
+    occ, free, sem, actions = [], [], [], []
+    for action, position, target in view_candidates(seed, cfg, u.task_config.shelf):
+        if not u.move_camera(position[None], target[None])[0].feasible:
+            continue
+        ev = fuse(Observation.from_frame(u.camera_frame()), grid, fusion)
+        occ.append(ev.occupied[0].numpy())
+        free.append(ev.free[0].numpy())
+        sem.append(ev.semantic[0].numpy().astype(np.int8))
+        actions.append(action)
+        if len(occ) == cfg.views:
+            break
+    if not occ:
+        raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
+    return SceneRecord(
+        seed,
+        gt.occupancy.numpy(),
+        gt.semantics.numpy(),
+        np.stack(occ),
+        np.stack(free),
+        np.stack(sem),
+        np.stack(actions),
+    )
+
+
+def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, int, int]:
+    path, seeds, cfg = job
+    records = [generate_scene(s, cfg) for s in seeds]
+    env = _worker_env(cfg)
+    grid = GridSpec.preset(cfg.grid, env.unwrapped.task_config.shelf.interior_min)
+    write_shard(path, records, grid)
+    return path.name, len(records), sum(r.num_views for r in records)
+
+
+def generate(cfg: GenerateConfig) -> dict:
+    """Generate (or resume) the dataset in `cfg.out`; returns the manifest."""
+    cfg.validate()
+    task = ShelfTaskConfig.default()
+    seeds = list(task.splits.range(cfg.split))[: cfg.scenes]
+    if len(seeds) < cfg.scenes:
+        raise ValueError(f"scenes={cfg.scenes}: the {cfg.split} split has only {len(seeds)} seeds")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        old = read_manifest(out)
+        if old["config"] != cfg.identity():
+            raise ValueError(
+                f"{out} holds data made with another config {old['config']}; use a new --out"
+            )
+    except FileNotFoundError:
+        pass
+    grid = GridSpec.preset(cfg.grid, task.shelf.interior_min)
+    n = cfg.scenes_per_shard
+    jobs = [
+        (out / f"shard_{i // n:05d}.h5", seeds[i : i + n], cfg) for i in range(0, len(seeds), n)
+    ]
+    counts = {}
+    for path, _, _ in jobs:
+        if path.exists():
+            _, recs = read_shard(path)
+            counts[path.name] = (len(recs), sum(r.num_views for r in recs))
+    todo = [j for j in jobs if j[0].name not in counts]
+    start = time.time()
+    if todo:
+        ctx = mp.get_context("forkserver")
+        with (
+            ctx.Pool(min(cfg.workers, len(todo))) as pool,
+            tqdm(
+                total=sum(len(j[1]) for j in todo), desc=f"generate {cfg.split}", unit="scene"
+            ) as bar,
+        ):
+            for name, scenes, views in pool.imap_unordered(_run_shard, todo):
+                counts[name] = (scenes, views)
+                bar.update(scenes)
+                _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
+    return _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
+
+
+def _write_manifest(
+    out: Path, cfg: GenerateConfig, grid: GridSpec, jobs, counts, seconds: float
+) -> dict:
+    done = [j for j in jobs if j[0].name in counts]
+    manifest = {
+        "split": cfg.split,
+        "seeds": [s for j in done for s in j[1]],
+        "grid": {k: np.asarray(v).tolist() for k, v in grid.to_dict().items()},
+        "num_classes": NUM_CLASSES,
+        "config": cfg.identity(),
+        "shards": [j[0].name for j in done],
+        "counts": {
+            "scenes": sum(c[0] for c in counts.values()),
+            "views": sum(c[1] for c in counts.values()),
+            "shards_total": len(jobs),
+        },
+        "complete": len(done) == len(jobs),
+        "seconds_this_run": round(seconds, 1),
+    }
+    write_manifest(out, manifest)
+    return manifest

@@ -1,0 +1,88 @@
+"""Loading trained CNABU models and applying them as belief updaters.
+
+`load_observation_updater()` reads the shipped weights (`assets/weights/cnabu_obs.pt`) or a
+given checkpoint; a missing or corrupt file raises a clear error, and the classical update
+(`mapping.fusion.update`) stays available as `ClassicalUpdater`.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+
+from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU
+from mem_maniskill.cnabu.train import load_checkpoint
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
+from mem_maniskill.mapping.grid import GridSpec
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
+
+
+def default_weights(kind: str = "obs") -> Path:
+    """Path of the shipped weights of a CNABU model (`obs`)."""
+    if kind != "obs":
+        raise ValueError(f"kind={kind!r}: allowed 'obs'")
+    return WEIGHTS_DIR / f"cnabu_{kind}.pt"
+
+
+class ClassicalUpdater:
+    """The non-learned conjugate update, with the same interface as the CNABU updater."""
+
+    name = "classical"
+
+    def __init__(self, grid: GridSpec, config: FusionConfig | None = None):
+        self.grid = grid
+        self.config = config or FusionConfig()
+
+    def update(self, belief: Belief, evidence: Evidence) -> Belief:
+        return update(belief, evidence, self.config)
+
+
+class CNABUUpdater:
+    """The learned observation update on the grid it was trained for."""
+
+    name = "cnabu"
+
+    def __init__(self, model: ObservationCNABU, grid: GridSpec, device: str = "cpu"):
+        self.model = model.to(device).eval()
+        self.grid = grid
+        self.device = device
+
+    @torch.no_grad()
+    def update(self, belief: Belief, evidence: Evidence) -> Belief:
+        if tuple(belief.alpha.shape[1:]) != self.grid.shape:
+            raise ValueError(
+                f"belief grid {tuple(belief.alpha.shape[1:])} != model grid {self.grid.shape}"
+            )
+        return self.model(
+            belief.to(self.device),
+            Evidence(
+                evidence.occupied.to(self.device),
+                evidence.free.to(self.device),
+                evidence.semantic.to(self.device),
+            ),
+        )
+
+
+def load_observation_updater(
+    path: str | os.PathLike | None = None, device: str = "cpu"
+) -> CNABUUpdater:
+    """The observation CNABU from `path` (default: the shipped weights)."""
+    path = Path(path) if path is not None else default_weights("obs")
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"CNABU weights {path} not found; train them with `mem train-cnabu --model obs` "
+            "or use the classical updater"
+        )
+    ck = load_checkpoint(path)
+    if ck.get("kind") != "obs":
+        raise ValueError(f"{path}: a {ck.get('kind')!r} checkpoint, expected 'obs'")
+    model = ObservationCNABU(NetConfig(**ck["net"]))
+    try:
+        model.load_state_dict({k: v.float() for k, v in ck["model"].items()})
+    except RuntimeError as e:
+        raise ValueError(f"{path}: weights do not fit the stored architecture ({e})") from e
+    return CNABUUpdater(model, GridSpec.from_dict(ck["grid"]), device)

@@ -1,0 +1,110 @@
+"""Tiny end-to-end run on the coarse grid: generate -> train -> resume -> load -> predict."""
+
+import json
+
+import pytest
+import torch
+
+from mem_maniskill.cnabu.data import SceneDataset
+from mem_maniskill.cnabu.generate import GenerateConfig, generate
+from mem_maniskill.cnabu.inference import load_observation_updater
+from mem_maniskill.cnabu.train import TrainConfig, load_checkpoint, train
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+
+
+@pytest.fixture(scope="module")
+def tiny_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cnabu")
+    cfg = GenerateConfig(
+        split="val",
+        scenes=2,
+        out=root / "data",
+        workers=1,
+        views=3,
+        max_tries=20,
+        camera_width=160,
+        camera_height=120,
+        scenes_per_shard=1,
+    )
+    manifest = generate(cfg)
+    return root, cfg, manifest
+
+
+def test_generate_writes_shards_manifest_and_resumes(tiny_data):
+    root, cfg, manifest = tiny_data
+    assert manifest["complete"] and manifest["counts"]["scenes"] == 2
+    assert manifest["counts"]["views"] == 6 and manifest["seeds"] == [100000, 100001]
+    data = SceneDataset(cfg.out)
+    r = data.records[0]
+    assert r.gt_occupancy.shape == (80, 40, 26) and r.ev_free.shape == (3, 80, 40, 26)
+    assert r.gt_occupancy.any() and r.ev_occupied.any() and (r.ev_semantic >= 0).any()
+    # Occupied evidence lies on (dilated) ground truth.
+    occ = torch.from_numpy(r.ev_occupied.any(0))
+    gt = (
+        torch.nn.functional.max_pool3d(
+            torch.from_numpy(r.gt_occupancy).float()[None, None], 3, 1, 1
+        )[0, 0]
+        > 0
+    )
+    assert float((occ & gt).sum() / occ.sum()) > 0.95
+    # A rerun finds all shards done; a different config is refused.
+    mtime = (cfg.out / "shard_00000.h5").stat().st_mtime
+    again = generate(cfg)
+    assert again["counts"] == manifest["counts"]
+    assert (cfg.out / "shard_00000.h5").stat().st_mtime == mtime
+    with pytest.raises(ValueError, match="another config"):
+        generate(GenerateConfig(**{**cfg.__dict__, "views": 4}))
+
+
+def test_train_resume_load_predict(tiny_data):
+    root, cfg, _ = tiny_data
+    tcfg = TrainConfig(
+        data=cfg.out,
+        val=cfg.out,
+        out=root / "run",
+        epochs=1,
+        batch_size=2,
+        width=8,
+        sequence=2,
+        threads=1,
+    )
+    res = train(tcfg)
+    assert len(res["history"]) == 1
+    ck = load_checkpoint(root / "run" / "last.pt")
+    assert ck["epoch"] == 0 and ck["net"]["width"] == 8
+    res2 = train(TrainConfig(**{**tcfg.__dict__, "epochs": 2, "resume": True}))
+    assert [h["epoch"] for h in res2["history"]] == [1, 2]
+    hist = json.loads((root / "run" / "history.json").read_text())
+    assert hist[-1]["epoch"] == 2 and "cnabu/occ_miou" in hist[-1]
+    upd = load_observation_updater(root / "run" / "best.pt")
+    data = SceneDataset(cfg.out)
+    belief = Belief.prior(upd.grid, 15)
+    for k in range(3):
+        belief = upd.update(belief, data.records[0].evidence(k))
+    assert float(belief.alpha.min()) >= 1 and float(belief.lam.min()) >= 1
+    assert belief.semantic_uncertainty().shape == (1, 80, 40)
+
+
+def test_checkpoint_and_dataset_errors(tiny_data, tmp_path):
+    root, cfg, _ = tiny_data
+    with pytest.raises(FileNotFoundError, match="train-cnabu"):
+        load_observation_updater(tmp_path / "missing.pt")
+    (tmp_path / "corrupt.pt").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not a readable CNABU checkpoint"):
+        load_observation_updater(tmp_path / "corrupt.pt")
+    if (root / "run" / "best.pt").exists():
+        other = GridSpec.preset("paper", (-0.4, 0.7, 0.0))
+        with pytest.raises(ValueError, match="grid"):
+            load_checkpoint(root / "run" / "best.pt", grid=other)
+        with pytest.raises(ValueError, match="classes"):
+            load_checkpoint(root / "run" / "best.pt", num_classes=7)
+    with pytest.raises(FileNotFoundError, match="mem generate"):
+        SceneDataset(tmp_path)
+    (cfg.out / "shard_00001.h5").rename(tmp_path / "moved.h5")
+    try:
+        with pytest.raises(ValueError, match="HDF5"):
+            (cfg.out / "shard_00001.h5").write_bytes(b"junk")
+            SceneDataset(cfg.out)
+    finally:
+        (tmp_path / "moved.h5").rename(cfg.out / "shard_00001.h5")
