@@ -32,6 +32,19 @@
       <material name="camera_dark"><color rgba="0.12 0.12 0.14 1"/></material></visual>
     <collision><origin xyz="0 -0.0525 0.065"/><geometry><box size="0.090 0.025 0.025"/></geometry></collision>
   </link>
+  <!-- push_tip: between the finger tips, 1 cm above their ends; the tool point of pushes -->
+  <joint name="gripper_push_tip_joint" type="fixed">
+    <parent link="gripper"/>
+    <child link="push_tip"/>
+    <origin xyz="0 0 0.15"/>
+  </joint>
+  <link name="push_tip">
+    <inertial>
+      <mass value="0.01"/>
+      <origin xyz="0 0 0"/>
+      <inertia ixx="1e-6" ixy="0" ixz="0" iyy="1e-6" iyz="0" izz="1e-6"/>
+    </inertial>
+  </link>
   <joint name="gripper_camera_joint" type="fixed">
     <parent link="gripper"/>
     <child link="camera_link"/>

@@ -40,6 +40,14 @@ class CollisionWorld:
             tuple(names),
         )
 
+    def without(self, *names: str) -> CollisionWorld:
+        """The same world minus the obstacles of the named groups."""
+        drop = torch.tensor([n in names for n in self.names], device=self.group.device)
+        keep = ~drop[self.group]
+        return CollisionWorld(
+            self.kind[keep], self.pose[keep], self.size[keep], self.group[keep], self.names
+        )
+
     def to(self, device: torch.device | str) -> CollisionWorld:
         return CollisionWorld(
             self.kind.to(device),

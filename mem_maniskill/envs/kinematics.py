@@ -18,7 +18,13 @@ import pytorch_kinematics as pk
 import torch
 import trimesh
 
-from mem_maniskill.envs.ur5 import ARM_JOINTS, CAMERA_LINK, srdf_disabled_pairs, ur5_urdf_text
+from mem_maniskill.envs.ur5 import (
+    ARM_JOINTS,
+    CAMERA_LINK,
+    PUSH_TIP,
+    srdf_disabled_pairs,
+    ur5_urdf_text,
+)
 
 LINKS = (
     "base_link",
@@ -32,17 +38,19 @@ LINKS = (
 )
 """Links with collision geometry, in chain order."""
 
+END_LINKS = (CAMERA_LINK, PUSH_TIP)
+
 JOINT_LIMITS = torch.tensor(
     [
         [-math.pi, math.pi],
         [-math.pi, 0.0],  # shoulder above horizontal: the arm never reaches under the board
         [-math.pi, math.pi],
-        [-math.pi, math.pi],
-        [-math.pi, math.pi],
-        [-math.pi, math.pi],
+        [-2 * math.pi, 2 * math.pi],
+        [-2 * math.pi, 2 * math.pi],
+        [-2 * math.pi, 2 * math.pi],
     ]
 )
-"""Joint ranges used for planning (rad), within the UR5's +-2 pi hardware limits."""
+"""Joint ranges used for planning (rad): the wrists keep the UR5's full +-2 pi."""
 
 
 def _wrap(q: torch.Tensor) -> torch.Tensor:
@@ -118,13 +126,20 @@ def fit_spheres(points: np.ndarray, cell: float = 0.04) -> tuple[np.ndarray, np.
 
 
 class UR5Kinematics:
-    """FK, IK and collision spheres of the UR5 + pusher + camera, on one torch device."""
+    """FK, IK and collision spheres of the UR5 + pusher + camera, on one torch device.
 
-    def __init__(self, device: str | torch.device = "cpu"):
+    `end_link` is the frame IK solves for: the camera (`camera_link`) or the pusher's tool
+    point (`push_tip`).
+    """
+
+    def __init__(self, device: str | torch.device = "cpu", end_link: str = CAMERA_LINK):
+        if end_link not in END_LINKS:
+            raise ValueError(f"end_link={end_link!r}: allowed {END_LINKS}")
         self.device = torch.device(device)
+        self.end_link = end_link
         text = ur5_urdf_text()
         self.chain = pk.build_serial_chain_from_urdf(
-            text.encode(), end_link_name=CAMERA_LINK, root_link_name="base_link"
+            text.encode(), end_link_name=end_link, root_link_name="base_link"
         ).to(device=self.device)
         names = self.chain.get_joint_parameter_names()
         if tuple(names) != ARM_JOINTS:
@@ -167,8 +182,8 @@ class UR5Kinematics:
         fk = self.chain.forward_kinematics(q.to(self.device).float(), end_only=False)
         return torch.stack([fk[n].get_matrix() for n in LINKS], dim=1)
 
-    def camera_pose(self, q: torch.Tensor) -> torch.Tensor:
-        """Base-frame pose [M, 4, 4] of the camera link (SAPIEN camera convention)."""
+    def end_pose(self, q: torch.Tensor) -> torch.Tensor:
+        """Base-frame pose [M, 4, 4] of the end link (camera: SAPIEN camera convention)."""
         return self.chain.forward_kinematics(q.to(self.device).float()).get_matrix()
 
     def spheres(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -198,7 +213,7 @@ class UR5Kinematics:
     ) -> IKResult:
         """Damped least squares from every seed for every target pose.
 
-        target: [M, 4, 4] base-frame camera-link poses; seeds: [S, 6] or [M, S, 6].
+        target: [M, 4, 4] base-frame end-link poses; seeds: [S, 6] or [M, S, 6].
         Solutions are wrapped to (-pi, pi]; check `within_limits` before use.
         """
         target = target.to(self.device).float()
@@ -223,7 +238,7 @@ class UR5Kinematics:
             dq = (j.transpose(1, 2) @ torch.linalg.solve(jjt, err[..., None]))[..., 0]
             dq = dq.clamp(-0.4, 0.4) * (~done)[:, None]
             q = _wrap(q + dq)
-        cur = self.camera_pose(q)
+        cur = self.end_pose(q)
         e_pos = (tgt[:, :3, 3] - cur[:, :3, 3]).norm(dim=-1)
         e_rot = _rot_error(tgt[:, :3, :3], cur[:, :3, :3]).norm(dim=-1)
         conv = (e_pos < pos_tol) & (e_rot < rot_tol)
@@ -238,7 +253,7 @@ def ik_seeds(count: int = 24, device: str | torch.device = "cpu") -> torch.Tenso
     return (lo + (hi - lo) * torch.rand(count, 6, generator=g)).to(device)
 
 
-@functools.lru_cache(maxsize=4)
-def ur5_kinematics(device: str = "cpu") -> UR5Kinematics:
-    """A shared kinematics model per device (fitting the spheres takes a moment)."""
-    return UR5Kinematics(device)
+@functools.lru_cache(maxsize=8)
+def ur5_kinematics(device: str = "cpu", end_link: str = CAMERA_LINK) -> UR5Kinematics:
+    """A shared kinematics model per device and end link (fitting the spheres takes a moment)."""
+    return UR5Kinematics(device, end_link)

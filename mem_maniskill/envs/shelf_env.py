@@ -16,14 +16,14 @@ from mani_skill.utils.registration import register_env
 from mani_skill.utils.structs import Pose
 from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 
-from mem_maniskill.envs.camera_motion import CameraMotionConfig, CameraMotionPlanner, CameraMove
 from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfTaskConfig
-from mem_maniskill.envs.kinematics import ur5_kinematics
-from mem_maniskill.envs.layout import sample_layout
+from mem_maniskill.envs.layout import Placement, sample_layout
+from mem_maniskill.envs.motion import ArmMove, MotionConfig, MotionPlanner, look_at_pose
+from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_push
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
-from mem_maniskill.envs.ur5 import UR5Mem
+from mem_maniskill.envs.ur5 import CAMERA_LINK, UR5Mem
 
 CAMERA = "wrist_camera"
 HOME_VIEW = ((0.0, 0.42, 0.22), (0.0, 0.90, 0.05))
@@ -85,7 +85,8 @@ class MEMShelfEnv(BaseEnv):
         *args: Any,
         robot_uids: str = "ur5_mem",
         task_config: ShelfTaskConfig | str | os.PathLike | None = None,
-        motion_config: CameraMotionConfig | None = None,
+        motion_config: MotionConfig | None = None,
+        push_config: PushConfig | None = None,
         camera_width: int | None = None,
         camera_height: int | None = None,
         reconfiguration_freq: int | None = None,
@@ -101,7 +102,8 @@ class MEMShelfEnv(BaseEnv):
         if camera_height is not None:
             task_config.camera.height = int(camera_height)
         self.task_config = task_config.validate()
-        self.motion_config = motion_config or CameraMotionConfig()
+        self.motion_config = motion_config or MotionConfig()
+        self.push_config = push_config or PushConfig()
         if reconfiguration_freq is None:
             # Each seed defines which objects exist, so a new episode rebuilds the scene.
             reconfiguration_freq = 1
@@ -156,13 +158,31 @@ class MEMShelfEnv(BaseEnv):
         cfg = self.task_config
         self.shelf_scene = ShelfSceneBuilder(self.scene, cfg.shelf)
         self.shelf_scene.build_static()
-        layouts = [
-            sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
-            for i in range(self.num_envs)
-        ]
+        if "layout" in options:
+            layouts = self._given_layouts(options["layout"])
+        else:
+            layouts = [
+                sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
+                for i in range(self.num_envs)
+            ]
         self.shelf_scene.build_objects(layouts)
         self._static_world = static_collision_world(cfg.shelf, self.device)
-        self._planner = CameraMotionPlanner(ur5_kinematics(str(self.device)), self.motion_config)
+        self._planner = MotionPlanner(self.device, self.motion_config)
+
+    def _given_layouts(self, layout) -> list[list[Placement]]:
+        """`reset(options={"layout": ...})`: placements for env 0, or one list per env."""
+        if layout and isinstance(layout[0], Placement):
+            layout = [layout]
+        if len(layout) != self.num_envs or any(len(lay) == 0 for lay in layout):
+            raise ValueError(
+                f"options['layout']: need one non-empty list of Placement per env ({self.num_envs})"
+            )
+        sh = self.task_config.shelf
+        for lay in layout:
+            for p in lay:
+                if not (abs(p.x) < sh.width / 2 and sh.front_y < p.y < sh.front_y + sh.depth):
+                    raise ValueError(f"options['layout']: {p} is not on the board")
+        return [list(lay) for lay in layout]
 
     def _after_reconfigure(self, options: dict):
         self._build_label_tables()
@@ -218,22 +238,16 @@ class MEMShelfEnv(BaseEnv):
                 self.scene._gpu_fetch_all()
 
     def home_qpos(self) -> torch.Tensor:
-        """Joint configuration [1, 6] of the home camera view (IK, cached)."""
+        """Joint configuration [1, 6] of the home camera view (IK nearest the rest pose, cached)."""
         if not hasattr(self, "_home_qpos"):
-            kin = ur5_kinematics(str(self.device))
-            from mem_maniskill.envs.camera_motion import look_at_pose
-            from mem_maniskill.envs.kinematics import ik_seeds
-
-            seeds = torch.cat(
-                [torch.as_tensor(self.agent.keyframes["rest"].qpos)[None], ik_seeds()]
+            rest = torch.as_tensor(self.agent.keyframes["rest"].qpos, device=self.device)
+            pose = look_at_pose(torch.tensor([HOME_VIEW[0]]), torch.tensor([HOME_VIEW[1]]))[0]
+            candidates, reason = self._planner.ik_candidates(
+                rest, pose.to(self.device), CAMERA_LINK
             )
-            pose = look_at_pose(torch.tensor([HOME_VIEW[0]]), torch.tensor([HOME_VIEW[1]]))
-            sol = kin.ik(pose, seeds)
-            ok = sol.converged[0] & kin.within_limits(sol.qpos[0])
-            if not bool(ok.any()):
-                raise RuntimeError("no IK solution for the home view")
-            dist = (sol.qpos[0] - seeds[0].to(sol.qpos.device)).abs().sum(-1) + 1e3 * (~ok)
-            self._home_qpos = sol.qpos[0, int(dist.argmin())][None].to(self.device)
+            if len(candidates) == 0:
+                raise RuntimeError(f"no IK solution for the home view ({reason})")
+            self._home_qpos = candidates[:1]
         return self._home_qpos
 
     # ------------------------------------------------------------------ state queries
@@ -241,19 +255,23 @@ class MEMShelfEnv(BaseEnv):
         """[B, slots, 7] current object poses."""
         return torch.stack([a.pose.raw_pose for a in self.shelf_scene.objects], dim=1)
 
-    def evaluate(self) -> dict:
+    def object_events(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """[B, slots] masks: objects off the board (fell or left it) and objects tipped over."""
         poses = self._object_raw_poses()
         active = self.shelf_scene.active_mask().to(self.device)
         sh = self.task_config.shelf
-        z = poses[..., 2]
         # Tilt of the object's z axis from world z: 1 - 2(x^2 + y^2) is its z component.
         qx, qy = poses[..., 4], poses[..., 5]
         up_z = 1 - 2 * (qx * qx + qy * qy)
-        x, y = poses[..., 0], poses[..., 1]
+        x, y, z = poses[..., 0], poses[..., 1], poses[..., 2]
         off_board = (x.abs() > sh.width / 2) | (y < sh.front_y) | (y > sh.front_y + sh.depth)
-        fallen = active & (
-            (z < sh.board_z - 0.02) | off_board | (up_z < math.cos(math.radians(45)))
-        )
+        fell = active & ((z < sh.board_z - 0.02) | off_board)
+        tipped = active & ~fell & (up_z < math.cos(math.radians(45)))
+        return fell, tipped
+
+    def evaluate(self) -> dict:
+        fell, tipped = self.object_events()
+        fallen = fell | tipped
         return {
             "num_fallen": fallen.sum(dim=1),
             "fell": fallen.any(dim=1),
@@ -336,17 +354,17 @@ class MEMShelfEnv(BaseEnv):
             "rgb": data["rgb"],
         }
 
-    def plan_camera_move(self, position, target, env_index: int = 0) -> CameraMove:
+    def plan_camera_move(self, position, target, env_index: int = 0) -> ArmMove:
         """Plan (not execute) a camera move of env `env_index` to look from position at target."""
         qpos = self.agent.robot.get_qpos()[env_index]
-        return self._planner.plan(
+        return self._planner.plan_look_at(
             qpos,
             torch.as_tensor(position),
             torch.as_tensor(target),
             self.collision_world(env_index),
         )
 
-    def move_camera(self, position, target, on_waypoint=None) -> list[CameraMove]:
+    def move_camera(self, position, target, on_waypoint=None) -> list[ArmMove]:
         """Plan and execute camera moves for all envs (positions/targets [B, 3] or [3]).
 
         The arm follows the interpolated joint path kinematically (joint targets held by the
@@ -368,6 +386,96 @@ class MEMShelfEnv(BaseEnv):
             if on_waypoint is not None:
                 on_waypoint(k)
         return moves
+
+    # ------------------------------------------------------------------ pushes
+    def plan_push(self, start, direction, length: float, env_index: int = 0) -> PushPlan:
+        """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length."""
+        return plan_push(
+            self._planner,
+            self.agent.robot.get_qpos()[env_index],
+            torch.as_tensor(start, dtype=torch.float32),
+            torch.as_tensor(direction, dtype=torch.float32),
+            float(length),
+            self.collision_world(env_index),
+            self._static_world,
+            self.push_config,
+            self.task_config.shelf,
+        )
+
+    def execute_push(self, start, direction, length, on_step=None) -> list[PushResult]:
+        """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float).
+
+        Outside the shelf the arm moves kinematically along its collision-checked path; from
+        the pre-approach pose on, the arm is driven by joint PD targets in the physics
+        simulation, so what it touches is pushed for real. Infeasible envs hold still.
+        `on_step(k)` is called after every waypoint / control step (e.g. for video frames).
+        """
+        start = torch.as_tensor(start, dtype=torch.float32).reshape(-1, 2)
+        direction = torch.as_tensor(direction, dtype=torch.float32).reshape(-1, 2)
+        length = torch.as_tensor(length, dtype=torch.float32).reshape(-1).expand(start.shape[0])
+        if start.shape[0] != self.num_envs or direction.shape[0] != self.num_envs:
+            raise ValueError(f"start/direction: need one row per env ({self.num_envs})")
+        plans = [
+            self.plan_push(start[i], direction[i], float(length[i]), i)
+            for i in range(self.num_envs)
+        ]
+        before = self._object_raw_poses().clone()
+        fell0, tipped0 = self.object_events()
+        self._push_transit(plans, on_step)
+        self._push_inside(plans, on_step)
+        after = self._object_raw_poses()
+        fell1, tipped1 = self.object_events()
+        moved = (after[..., :2] - before[..., :2]).norm(dim=-1)
+        results = []
+        for i, p in enumerate(plans):
+            n = len(self.shelf_scene.layouts[i])
+            new_fell = (fell1[i] & ~fell0[i])[:n] & p.feasible
+            new_tip = (tipped1[i] & ~tipped0[i])[:n] & p.feasible
+            results.append(
+                PushResult(
+                    p,
+                    p.feasible,
+                    moved[i, :n].cpu() * p.feasible,
+                    torch.nonzero(new_fell).flatten().tolist(),
+                    torch.nonzero(new_tip).flatten().tolist(),
+                    p.swept(self.push_config, self.task_config.shelf),
+                )
+            )
+        return results
+
+    def _push_transit(self, plans: list[PushPlan], on_step) -> None:
+        """Kinematic move of each feasible env to its pre-approach pose."""
+        q_now = self.agent.robot.get_qpos().clone()
+        n = self.motion_config.waypoints
+        for k in range(n):
+            q = q_now.clone()
+            for i, p in enumerate(plans):
+                if p.feasible:
+                    q[i] = p.transit[round(k * (len(p.transit) - 1) / max(n - 1, 1))]
+            self._set_arm(q)
+            if on_step is not None:
+                on_step(k)
+
+    def _push_inside(self, plans: list[PushPlan], on_step) -> None:
+        """Drive the joint targets through the in-shelf waypoints at the push speed (physics)."""
+        cfg = self.push_config
+        per_wp = max(1, round(cfg.waypoint_spacing * self.control_freq / cfg.speed))
+        longest = max((len(p.inside) for p in plans if p.feasible), default=0)
+        prev = self.agent.robot.get_qpos().clone()
+        for k in range(longest):
+            target = prev.clone()
+            for i, p in enumerate(plans):
+                if p.feasible:
+                    target[i] = p.inside[min(k, len(p.inside) - 1)]
+            for s in range(per_wp):
+                self._step_action(prev + (target - prev) * (s + 1) / per_wp)
+                if on_step is not None:
+                    on_step(k)
+            prev = target
+            at_stroke_end = any(p.feasible and k == p.stroke[1] for p in plans)
+            if at_stroke_end or k == longest - 1:
+                for _ in range(cfg.settle_steps):
+                    self._step_action(target)
 
     def _set_arm(self, qpos: torch.Tensor) -> None:
         self.agent.robot.set_qpos(qpos)

@@ -30,6 +30,7 @@ ARM_JOINTS = (
     "wrist_3_joint",
 )
 CAMERA_LINK = "camera_link"
+PUSH_TIP = "push_tip"
 OVERLAY = Path(__file__).resolve().parents[2] / "assets" / "robot" / "ur5_wrist_overlay.urdf"
 # Links of the original URDF with no mass (ROS frames) that the overlay replaces.
 _DROPPED_LINKS = {"world", "base", "ee_link", "tool0"}

@@ -6,9 +6,9 @@ import math
 import pytest
 import torch
 
-from mem_maniskill.envs.camera_motion import look_at_pose
 from mem_maniskill.envs.catalogue import IGNORE_LABEL, NUM_CLASSES
 from mem_maniskill.envs.kinematics import ik_seeds, ur5_kinematics
+from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse, update
 from mem_maniskill.mapping.grid import GridSpec
@@ -33,7 +33,7 @@ def test_intrinsics_match_the_configured_fov(shelf_env):
 def test_extrinsics_match_forward_kinematics(shelf_env):
     u = shelf_env.unwrapped
     q = u.agent.robot.get_qpos()
-    link = ur5_kinematics().camera_pose(q)[0]
+    link = ur5_kinematics().end_pose(q)[0]
     cam = u.camera_frame()["cam_to_world"][0]
     # OpenCV z (optical axis) is the camera link's x; OpenCV y (down) is its -z.
     assert torch.allclose(cam[:3, 3], link[:3, 3], atol=1e-3)
@@ -47,7 +47,7 @@ def test_ik_solutions_reach_the_pose():
     sol = kin.ik(pose, ik_seeds())
     assert bool(sol.converged.any())
     q = sol.qpos[0][sol.converged[0]]
-    fk = kin.camera_pose(q)
+    fk = kin.end_pose(q)
     assert torch.allclose(fk[:, :3, 3], pose[0, :3, 3].expand(len(q), 3), atol=2e-3)
 
 

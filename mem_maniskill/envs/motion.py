@@ -1,0 +1,168 @@
+"""Arm motion: end-link pose (camera look-at or pusher tool) -> UR5 IK -> collision-checked
+joint path.
+
+A camera pose is a position and a look-at target (DESIGN.md section 6); the image stays
+upright (camera up axis in the plane of world z). Feasible means: an IK solution within the
+joint limits, and a straight joint-space path to it along which no collision sphere of the
+arm, pusher or camera comes closer than `margin` to the shelf, pedestal, floor or any object,
+and the arm does not hit itself. Infeasible requests are reported with a reason, never raised.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+
+from mem_maniskill.envs.collision import CollisionWorld
+from mem_maniskill.envs.kinematics import END_LINKS, ik_seeds, ur5_kinematics
+from mem_maniskill.envs.ur5 import CAMERA_LINK
+
+
+def look_at_pose(position: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Camera-link poses [B, 4, 4] (x along the view ray, z up) from positions/targets [B, 3]."""
+    x = target - position
+    x = x / x.norm(dim=-1, keepdim=True)
+    up = torch.tensor([0.0, 0.0, 1.0], device=x.device).expand_as(x)
+    y = torch.cross(up, x, dim=-1)
+    y = y / y.norm(dim=-1, keepdim=True)
+    z = torch.cross(x, y, dim=-1)
+    pose = torch.eye(4, device=x.device).repeat(x.shape[0], 1, 1)
+    pose[:, :3, 0], pose[:, :3, 1], pose[:, :3, 2], pose[:, :3, 3] = x, y, z, position
+    return pose
+
+
+def validate_look_at(position: torch.Tensor, target: torch.Tensor) -> None:
+    """Raise ValueError (naming the field) for NaN/inf, bad shapes or degenerate views."""
+    for name, t in (("position", position), ("target", target)):
+        if t.ndim != 2 or t.shape[-1] != 3:
+            raise ValueError(f"{name}: expected shape [B, 3], got {tuple(t.shape)}")
+        if not torch.isfinite(t).all():
+            raise ValueError(f"{name}: contains NaN or inf")
+    if position.shape != target.shape:
+        raise ValueError(
+            f"position {tuple(position.shape)} and target {tuple(target.shape)} differ"
+        )
+    ray = target - position
+    dist = ray.norm(dim=-1)
+    if (dist < 0.05).any():
+        raise ValueError("target: must be at least 0.05 m from position")
+    if ((ray[:, :2].norm(dim=-1) / dist) < 0.05).any():
+        raise ValueError("target: the view ray must not be vertical (camera up is world z)")
+
+
+@dataclass
+class ArmMove:
+    """Outcome of planning one arm move for one environment."""
+
+    feasible: bool
+    reason: str
+    """'ok', 'unreachable', 'joint_limits', 'self_collision', 'collision:<obstacle>'."""
+    path: torch.Tensor
+    """[T, 6] joint waypoints from the current configuration to the goal (T = 1 if infeasible)."""
+    goal_pose: torch.Tensor
+    """[4, 4] requested end-link pose (world)."""
+
+
+@dataclass
+class MotionConfig:
+    """Planner settings."""
+
+    margin: float = 0.01
+    """Required clearance between the arm's spheres and any obstacle (m)."""
+    max_joint_step: float = 0.05
+    """Joint-space resolution of the path collision check (rad)."""
+    waypoints: int = 8
+    """Waypoints of the returned path (what the video shows)."""
+    num_seeds: int = 24
+    """IK seeds besides the current configuration."""
+
+
+class MotionPlanner:
+    """Plans collision-free joint-space moves of the UR5 (robot base at the world origin) to a
+    camera pose or a pusher tool pose."""
+
+    def __init__(self, device: str | torch.device = "cpu", config: MotionConfig | None = None):
+        self.kin = {name: ur5_kinematics(str(device), name) for name in END_LINKS}
+        self.cfg = config or MotionConfig()
+        self.seeds = ik_seeds(self.cfg.num_seeds, device)
+
+    def path_collision(
+        self, path: torch.Tensor, world: CollisionWorld, margin: float | None = None
+    ) -> tuple[bool, str]:
+        """Whether any configuration of `path` [T, 6] collides; the first obstacle's name."""
+        kin = self.kin[CAMERA_LINK]
+        centers, radii = kin.spheres(path)
+        clear = world.clearance(centers, radii)  # [T, S, K]
+        # Base and shoulder stand on the pedestal; the upper arm (lift limited to above
+        # horizontal) passes its top edge only within the conservative sphere padding.
+        on_base = kin.sphere_link <= 2
+        pedestal = torch.tensor([n == "pedestal" for n in world.names], device=clear.device)
+        ped_cols = pedestal[world.group]
+        clear = torch.where(on_base[None, :, None] & ped_cols[None, None, :], torch.inf, clear)
+        hit = clear < (self.cfg.margin if margin is None else margin)
+        if bool(hit.any()):
+            k = int(torch.nonzero(hit.any(dim=0).any(dim=0))[0])
+            return True, "collision:" + world.names[int(world.group[k])]
+        if bool(kin.self_collision(path).any()):
+            return True, "self_collision"
+        return False, "ok"
+
+    def dense_path(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """Straight joint-space path at the collision-check resolution, [T, 6]."""
+        steps = max(
+            2, int(math.ceil(float((goal - start).abs().max()) / self.cfg.max_joint_step)) + 1
+        )
+        s = torch.linspace(0, 1, steps, device=start.device)[:, None]
+        return start + s * (goal - start)
+
+    def nearest_equivalent(self, q: torch.Tensor, ref: torch.Tensor, end_link: str) -> torch.Tensor:
+        """Each solution shifted by multiples of 2 pi to lie nearest `ref`, where that keeps it
+        within the joint limits."""
+        near = ref + torch.remainder(q - ref + math.pi, 2 * math.pi) - math.pi
+        return torch.where(self.kin[end_link].within_limits(near)[..., None], near, q)
+
+    def ik_candidates(
+        self, current: torch.Tensor, pose: torch.Tensor, end_link: str
+    ) -> tuple[torch.Tensor, str]:
+        """IK solutions [N, 6] for a world pose, nearest to `current` first; reason if none."""
+        kin = self.kin[end_link]
+        seeds = torch.cat([current[None], self.seeds], dim=0)
+        sol = kin.ik(pose[None], seeds)
+        q, conv = sol.qpos[0], sol.converged[0]
+        if not bool(conv.any()):
+            return q[:0], "unreachable"
+        q = self.nearest_equivalent(q, current, end_link)
+        ok = conv & kin.within_limits(q)
+        if not bool(ok.any()):
+            return q[:0], "joint_limits"
+        q = q[ok]
+        return q[torch.argsort((q - current).abs().max(dim=-1).values)], "ok"
+
+    def plan_to_pose(
+        self, current: torch.Tensor, pose: torch.Tensor, world: CollisionWorld, end_link: str
+    ) -> ArmMove:
+        """Plan a collision-free straight joint path from `current` [6] to an end-link pose."""
+        dev = self.kin[end_link].device
+        current, pose = current.to(dev).float().view(6), pose.to(dev).float()
+        candidates, reason = self.ik_candidates(current, pose, end_link)
+        for goal in candidates:
+            hit, reason = self.path_collision(self.dense_path(current, goal), world)
+            if not hit:
+                s = torch.linspace(0, 1, self.cfg.waypoints, device=dev)[:, None]
+                return ArmMove(True, "ok", current + s * (goal - current), pose)
+        return ArmMove(False, reason, current[None], pose)
+
+    def plan_look_at(
+        self,
+        current: torch.Tensor,
+        position: torch.Tensor,
+        target: torch.Tensor,
+        world: CollisionWorld,
+    ) -> ArmMove:
+        """Plan a camera move to look from `position` [3] at `target` [3]."""
+        dev = self.kin[CAMERA_LINK].device
+        position, target = position.to(dev).float().view(1, 3), target.to(dev).float().view(1, 3)
+        validate_look_at(position, target)
+        return self.plan_to_pose(current, look_at_pose(position, target)[0], world, CAMERA_LINK)
