@@ -13,6 +13,7 @@ from mem_maniskill.cnabu.generate import GenerateConfig
 from mem_maniskill.cnabu.train import TrainConfig
 from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
+from mem_maniskill.eval.push_eval import EvalPushConfig
 
 
 @dataclass
@@ -118,12 +119,31 @@ def eval_belief(cfg: EvalBeliefConfig) -> None:
             )
 
 
+def eval_push_model(cfg: EvalPushConfig) -> None:
+    from mem_maniskill.eval.push_eval import eval_push_model as run
+
+    result = run(cfg)
+    if cfg.json:
+        print(json.dumps(result, indent=1))
+    else:
+        print(
+            f"seeds {result['seeds']}: {result['pushes']} pushes, {result['collisions']} collisions"
+        )
+        for name in ("push_model", "prior"):
+            r = result[name]
+            print(
+                f"  {name:10s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "
+                f"occ ECE {r['occ_ece']:.4f}  sem ECE {r['sem_ece']:.4f}"
+            )
+
+
 COMMANDS = {
     "scene": (SceneConfig, scene),
     "demo": (DemoConfig, demo),
     "generate": (GenerateConfig, generate),
     "train-cnabu": (TrainConfig, train_cnabu),
     "eval-belief": (EvalBeliefConfig, eval_belief),
+    "eval-push-model": (EvalPushConfig, eval_push_model),
     "bench": (BenchConfig, bench),
 }
 

@@ -3,7 +3,9 @@ of view evidences, plus a JSON manifest (seeds, config, counts).
 
 Layout of a shard file `shard_NNNNN.h5`: one group per scene `scene_<seed>` holding
 `gt_occupancy` [X,Y,Z] bool, `gt_semantics` [X,Y] uint8, `ev_occupied` / `ev_free`
-[K,X,Y,Z] bool, `ev_semantic` [K,X,Y] int8 (-1 unseen), `actions` [K,6]; attributes `seed`.
+[K,X,Y,Z] bool, `ev_semantic` [K,X,Y] int8 (-1 unseen), `actions` [K,6]; attributes `seed`;
+and, for push data, a subgroup `push` (attributes `start`, `end`, `width`, `z`, `collision`;
+`gt_occupancy_after`, `gt_semantics_after`, per-object `displacement`).
 Shards are written to a temporary name and renamed when complete, so a crashed run leaves
 no half shard and a rerun resumes with the missing ones.
 """
@@ -28,8 +30,32 @@ FORMAT_VERSION = 1
 
 
 @dataclass
+class PushRecord:
+    """A physical push after the views: its parameters and the scene after it."""
+
+    start: np.ndarray
+    end: np.ndarray
+    width: float
+    z: np.ndarray
+    gt_occupancy_after: np.ndarray
+    gt_semantics_after: np.ndarray
+    displacement: np.ndarray
+    collision: bool
+
+    @property
+    def swept(self) -> dict:
+        """The push as `PushResult.swept`: start, end, width, z range."""
+        return {
+            "start": self.start.tolist(),
+            "end": self.end.tolist(),
+            "width": self.width,
+            "z": self.z.tolist(),
+        }
+
+
+@dataclass
 class SceneRecord:
-    """One scene: ground truth and the evidence of K views, as numpy arrays."""
+    """One scene: ground truth and the evidence of K views, as numpy arrays; optionally a push."""
 
     seed: int
     gt_occupancy: np.ndarray
@@ -38,6 +64,7 @@ class SceneRecord:
     ev_free: np.ndarray
     ev_semantic: np.ndarray
     actions: np.ndarray
+    push: PushRecord | None = None
 
     @property
     def num_views(self) -> int:
@@ -69,6 +96,17 @@ def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
             g.create_dataset("ev_free", data=r.ev_free, **opts)
             g.create_dataset("ev_semantic", data=r.ev_semantic.astype(np.int8), **opts)
             g.create_dataset("actions", data=r.actions.astype(np.float32))
+            if r.push is not None:
+                p = g.create_group("push")
+                for k in ("start", "end", "z"):
+                    p.attrs[k] = np.asarray(getattr(r.push, k), dtype=np.float64)
+                p.attrs["width"] = r.push.width
+                p.attrs["collision"] = bool(r.push.collision)
+                p.create_dataset("gt_occupancy_after", data=r.push.gt_occupancy_after, **opts)
+                p.create_dataset(
+                    "gt_semantics_after", data=r.push.gt_semantics_after.astype(np.uint8), **opts
+                )
+                p.create_dataset("displacement", data=r.push.displacement.astype(np.float32))
     os.replace(tmp, path)
 
 
@@ -96,9 +134,23 @@ def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
                     g["ev_free"][()],
                     g["ev_semantic"][()],
                     g["actions"][()],
+                    _read_push(g["push"]) if "push" in g else None,
                 )
             )
     return grid, out
+
+
+def _read_push(p: h5py.Group) -> PushRecord:
+    return PushRecord(
+        np.asarray(p.attrs["start"]),
+        np.asarray(p.attrs["end"]),
+        float(p.attrs["width"]),
+        np.asarray(p.attrs["z"]),
+        p["gt_occupancy_after"][()],
+        p["gt_semantics_after"][()],
+        p["displacement"][()],
+        bool(p.attrs["collision"]),
+    )
 
 
 def write_manifest(root: Path, data: dict) -> None:

@@ -19,6 +19,7 @@ import torch
 from tqdm import tqdm
 
 from mem_maniskill.cnabu.data import (
+    PushRecord,
     SceneRecord,
     read_manifest,
     read_shard,
@@ -54,6 +55,10 @@ class GenerateConfig:
     camera_width: int = 320
     camera_height: int = 240
     scenes_per_shard: int = 10
+    pushes: int = 0
+    """Physical push samples per scene after the views (0 or 1)."""
+    push_tries: int = 30
+    """Random push candidates tried before a scene is stored without a push."""
 
     def validate(self) -> None:
         if self.scenes < 1:
@@ -64,6 +69,8 @@ class GenerateConfig:
             raise ValueError(
                 f"views={self.views}, max_tries={self.max_tries}: need 1 <= views <= max_tries"
             )
+        if self.pushes not in (0, 1):
+            raise ValueError(f"pushes={self.pushes}: allowed 0 or 1")
         if not 0.0 <= self.random_fraction <= 1.0:
             raise ValueError(f"random_fraction={self.random_fraction}: allowed 0..1")
 
@@ -130,6 +137,8 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
             break
     if not occ:
         raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
+    rng = np.random.RandomState(seed + 104729)
+    push = random_push(u, rng, cfg.push_tries, grid) if cfg.pushes else None
     return SceneRecord(
         seed,
         gt.occupancy.numpy(),
@@ -138,7 +147,44 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
         np.stack(free),
         np.stack(sem),
         np.stack(actions),
+        push,
     )
+
+
+def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> PushRecord | None:
+    """Execute a random feasible push against a random object (privileged: for data and
+    evaluation) and record the scene after it; None if no candidate was feasible."""
+    objects = u.scene_objects()
+    # Front objects are the reachable ones: weight by depth into the shelf.
+    depth = np.array([o["position"][1] for o in objects]) - u.task_config.shelf.front_y
+    weight = np.exp(-np.clip(depth, 0, None) / 0.1)
+    for _ in range(tries):
+        o = objects[rng.choice(len(objects), p=weight / weight.sum())]
+        angle = np.pi / 2 + rng.uniform(-np.pi / 3, np.pi / 3)
+        d = np.array([np.cos(angle), np.sin(angle)])
+        reach = max(o["size"][:2]) / 2 + 0.03
+        start = np.asarray(o["position"][:2]) - reach * d
+        length = rng.uniform(0.05, 0.25)
+        try:
+            plan = u.plan_push(start, d, length)
+        except ValueError:
+            continue
+        if not plan.feasible:
+            continue
+        res = u.execute_push(start, d, length)[0]
+        after = ground_truth(Primitives(**u.object_primitives()), grid)
+        sw = res.swept
+        return PushRecord(
+            np.asarray(sw["start"]),
+            np.asarray(sw["end"]),
+            float(sw["width"]),
+            np.asarray(sw["z"]),
+            after.occupancy.numpy(),
+            after.semantics.numpy(),
+            res.displacement.numpy(),
+            res.collision,
+        )
+    return None
 
 
 def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, int, int]:

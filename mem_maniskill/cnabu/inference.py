@@ -12,7 +12,7 @@ from pathlib import Path
 
 import torch
 
-from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU
+from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
 from mem_maniskill.cnabu.train import load_checkpoint
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
@@ -22,9 +22,9 @@ WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
 
 
 def default_weights(kind: str = "obs") -> Path:
-    """Path of the shipped weights of a CNABU model (`obs`)."""
-    if kind != "obs":
-        raise ValueError(f"kind={kind!r}: allowed 'obs'")
+    """Path of the shipped weights of a CNABU model (`obs` or `push`)."""
+    if kind not in ("obs", "push"):
+        raise ValueError(f"kind={kind!r}: allowed 'obs', 'push'")
     return WEIGHTS_DIR / f"cnabu_{kind}.pt"
 
 
@@ -67,22 +67,55 @@ class CNABUUpdater:
         )
 
 
-def load_observation_updater(
-    path: str | os.PathLike | None = None, device: str = "cpu"
-) -> CNABUUpdater:
-    """The observation CNABU from `path` (default: the shipped weights)."""
-    path = Path(path) if path is not None else default_weights("obs")
+def _load(path: str | os.PathLike | None, kind: str, cls):
+    path = Path(path) if path is not None else default_weights(kind)
     if not path.is_file():
         raise FileNotFoundError(
-            f"CNABU weights {path} not found; train them with `mem train-cnabu --model obs` "
+            f"CNABU weights {path} not found; train them with `mem train-cnabu --model {kind}` "
             "or use the classical updater"
         )
-    ck = load_checkpoint(path)
-    if ck.get("kind") != "obs":
-        raise ValueError(f"{path}: a {ck.get('kind')!r} checkpoint, expected 'obs'")
-    model = ObservationCNABU(NetConfig(**ck["net"]))
+    ck = load_checkpoint(path, kind=kind)
+    model = cls(NetConfig(**ck["net"]))
     try:
         model.load_state_dict({k: v.float() for k, v in ck["model"].items()})
     except RuntimeError as e:
         raise ValueError(f"{path}: weights do not fit the stored architecture ({e})") from e
-    return CNABUUpdater(model, GridSpec.from_dict(ck["grid"]), device)
+    return model, GridSpec.from_dict(ck["grid"])
+
+
+def load_observation_updater(
+    path: str | os.PathLike | None = None, device: str = "cpu"
+) -> CNABUUpdater:
+    """The observation CNABU from `path` (default: the shipped weights)."""
+    model, grid = _load(path, "obs", ObservationCNABU)
+    return CNABUUpdater(model, grid, device)
+
+
+class PushPredictor:
+    """The manipulation CNABU: belief + push -> post-push belief and P(changed) per cell."""
+
+    def __init__(self, model: PushCNABU, grid: GridSpec, device: str = "cpu"):
+        self.model = model.to(device).eval()
+        self.grid = grid
+        self.device = device
+
+    @torch.no_grad()
+    def predict(self, belief: Belief, swept: dict) -> tuple[Belief, torch.Tensor]:
+        """`swept`: the push's start, end, width and z range (as `PushResult.swept`)."""
+        maps = push_maps(
+            torch.tensor(swept["start"]),
+            torch.tensor(swept["end"]),
+            float(swept["width"]),
+            tuple(swept["z"]),
+            self.grid,
+        )
+        b = belief.to(self.device)
+        return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device))
+
+
+def load_push_predictor(
+    path: str | os.PathLike | None = None, device: str = "cpu"
+) -> PushPredictor:
+    """The manipulation CNABU from `path` (default: the shipped weights)."""
+    model, grid = _load(path, "push", PushCNABU)
+    return PushPredictor(model, grid, device)

@@ -3,6 +3,8 @@
 
 ObservationCNABU: previous belief + new view evidence -> posterior Beta per voxel and
 Dirichlet per cell, including voxels the view did not see (map completion).
+PushCNABU: belief + push (swept footprint, start, end, direction) -> post-push belief and a
+per-cell P(changed) that blends the prediction with the prior.
 All parameters are 1 + softplus(.), so every evidence is >= 1 by construction.
 """
 
@@ -16,6 +18,8 @@ from torch import nn
 
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import swept_mask
 
 
 @dataclass
@@ -109,3 +113,49 @@ class ObservationCNABU(nn.Module):
             [belief_features(belief), evidence_features(evidence, self.cfg.num_classes)], dim=1
         )
         return params_to_belief(self.net(x), self.cfg.height_bins)
+
+
+def push_maps(
+    start: torch.Tensor, end: torch.Tensor, width: float, z: tuple[float, float], grid: GridSpec
+) -> torch.Tensor:
+    """[5, X, Y] push encoding: swept footprint, start and end blobs, direction (dx, dy) on
+    the footprint."""
+    swept = (
+        swept_mask(tuple(start.tolist()), tuple(end.tolist()), width, z, grid).any(dim=-1).float()
+    )
+    c = grid.centers()[:, :, 0, :2]
+    sigma = 2 * grid.voxel_size + width / 4
+
+    def blob(p: torch.Tensor) -> torch.Tensor:
+        return torch.exp(-((c - p.float()) ** 2).sum(-1) / (2 * sigma**2))
+
+    d = (end - start).float()
+    d = d / d.norm().clamp(min=1e-9)
+    return torch.stack([swept, blob(start), blob(end), swept * d[0], swept * d[1]])
+
+
+class PushCNABU(nn.Module):
+    """Learned manipulation update: (belief, push) -> post-push belief and P(changed) per cell.
+
+    The prediction is blended with the prior by P(changed): cells the push leaves alone keep
+    their belief exactly.
+    """
+
+    def __init__(self, cfg: NetConfig):
+        super().__init__()
+        self.cfg = cfg
+        feat = 2 * cfg.height_bins + cfg.num_classes + 1 + 5
+        self.net = UNet2D(feat, 2 * cfg.height_bins + cfg.num_classes + 1, cfg.width, cfg.levels)
+
+    def forward(self, belief: Belief, maps: torch.Tensor) -> tuple[Belief, torch.Tensor]:
+        """maps: [B, 5, X, Y] from `push_maps`. Returns the blended belief and P(changed) [B, X, Y]."""
+        out = self.net(torch.cat([belief_features(belief), maps], dim=1))
+        pred = params_to_belief(out[:, :-1], self.cfg.height_bins)
+        p = torch.sigmoid(out[:, -1])
+        p3 = p[..., None]
+        blended = Belief(
+            p3 * pred.alpha + (1 - p3) * belief.alpha,
+            p3 * pred.beta + (1 - p3) * belief.beta,
+            p[:, None] * pred.lam + (1 - p[:, None]) * belief.lam,
+        )
+        return blended, p

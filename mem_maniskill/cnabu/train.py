@@ -3,7 +3,9 @@ TensorBoard logs, atomic checkpoints (config and grid embedded), resume and earl
 
 The observation model is trained as it is used: applied recursively over each scene's view
 sequence starting from the prior, with the loss after every update (gradients are cut
-between updates to keep CPU training affordable).
+between updates to keep CPU training affordable). The push model learns, from the belief
+after a scene's views and the push that followed, the belief after the push and which cells
+it changed.
 """
 
 from __future__ import annotations
@@ -18,11 +20,12 @@ from pathlib import Path
 from typing import Literal
 
 import torch
+import torch.nn.functional as F
 from tqdm import tqdm
 
 from mem_maniskill.cnabu.data import SceneDataset, SceneRecord
 from mem_maniskill.cnabu.losses import beta_loss, dirichlet_loss
-from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU
+from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, update
 from mem_maniskill.mapping.grid import GridSpec
@@ -36,8 +39,8 @@ CHECKPOINT_VERSION = 1
 class TrainConfig:
     """`mem train-cnabu`: one model trained on a `mem generate` dataset."""
 
-    model: Literal["obs"] = "obs"
-    """Which CNABU: the observation update."""
+    model: Literal["obs", "push"] = "obs"
+    """obs: the observation update; push: the manipulation update (needs data with pushes)."""
     data: Path = Path("data/cnabu/train")
     val: Path = Path("data/cnabu/val")
     out: Path = Path("runs/cnabu_obs")
@@ -46,12 +49,16 @@ class TrainConfig:
     lr: float = 1e-3
     width: int = 32
     sequence: int = 6
-    """Views per training sequence (a random contiguous run of each scene's views)."""
+    """obs: views per training sequence (a random contiguous run of each scene's views)."""
+    obs_weights: Path | None = None
+    """push: observation CNABU that builds the pre-push beliefs (default: classical fusion)."""
     kl_weight: float = 0.2
     anneal_epochs: int = 5
     """The KL term ramps from 0 to kl_weight over these epochs."""
     occupied_weight: float = 3.0
     """Weight of occupied voxels in the occupancy loss (they are ~15 % of the grid)."""
+    changed_weight: float = 3.0
+    """push: weight of changed cells in the P(changed) loss."""
     patience: int = 4
     """Stop after this many epochs without a better validation loss."""
     resume: bool = False
@@ -68,9 +75,11 @@ class TrainConfig:
             raise ValueError(f"width={self.width}: must be a multiple of 8")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ValueError(f"lr={self.lr}: must be a positive number")
+        if self.model not in ("obs", "push"):
+            raise ValueError(f"model={self.model!r}: allowed 'obs', 'push'")
 
 
-def _batch(records: list[SceneRecord], start: list[int], k: int, device: str) -> Evidence:
+def _evidence(records: list[SceneRecord], start: list[int], k: int, device: str) -> Evidence:
     ev = [r.evidence(s + k) for r, s in zip(records, start)]
     return Evidence(
         *(
@@ -80,76 +89,202 @@ def _batch(records: list[SceneRecord], start: list[int], k: int, device: str) ->
     )
 
 
-def _targets(records: list[SceneRecord], device: str) -> tuple[torch.Tensor, torch.Tensor]:
-    occ = torch.stack([torch.from_numpy(r.gt_occupancy) for r in records]).to(device)
-    sem = torch.stack([torch.from_numpy(r.gt_semantics.astype("int64")) for r in records]).to(
-        device
+def _stack(arrays, device: str, dtype=None) -> torch.Tensor:
+    t = torch.stack([torch.from_numpy(a) for a in arrays]).to(device)
+    return t if dtype is None else t.to(dtype)
+
+
+def _gt(occupancy, semantics) -> GroundTruth:
+    return GroundTruth(
+        torch.from_numpy(occupancy), torch.from_numpy(semantics.astype("int64")), None
     )
-    return occ, sem
 
 
-def sequence_loss(
-    model: ObservationCNABU,
-    records: list[SceneRecord],
-    start: list[int],
-    length: int,
-    grid: GridSpec,
-    kl: float,
-    occupied_weight: float,
-    device: str,
-    optimizer: torch.optim.Optimizer | None = None,
-) -> float:
-    """Run the model recursively over `length` views from the prior; step the optimizer after
-    each update when given. Returns the mean loss."""
-    occ, sem = _targets(records, device)
-    belief = Belief.prior(grid, model.cfg.num_classes, len(records), device)
-    total = 0.0
-    for k in range(length):
-        pred = model(belief, _batch(records, start, k, device))
-        loss = beta_loss(pred.alpha, pred.beta, occ, kl, occupied_weight) + dirichlet_loss(
-            pred.lam, sem, kl
+def _map_loss(
+    b: Belief, occ: torch.Tensor, sem: torch.Tensor, kl: float, cfg: TrainConfig
+) -> torch.Tensor:
+    return beta_loss(b.alpha, b.beta, occ, kl, cfg.occupied_weight) + dirichlet_loss(b.lam, sem, kl)
+
+
+class ObsTask:
+    """Recursive training of the observation CNABU over view sequences."""
+
+    kind = "obs"
+
+    def __init__(self, cfg: TrainConfig, train_set: SceneDataset, val_set: SceneDataset):
+        self.cfg, self.train_set, self.val_set, self.grid = cfg, train_set, val_set, train_set.grid
+        net = NetConfig(
+            height_bins=self.grid.shape[2], num_classes=train_set.num_classes, width=cfg.width
         )
-        if optimizer is not None:
-            optimizer.zero_grad()
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
-            optimizer.step()
-        total += float(loss.detach())
-        belief = Belief(pred.alpha.detach(), pred.beta.detach(), pred.lam.detach())
-    return total / length
+        self.model = ObservationCNABU(net).to(cfg.device)
+
+    def batches(self, rng: random.Random) -> list[list[SceneRecord]]:
+        order = list(self.train_set.records)
+        rng.shuffle(order)
+        return [
+            order[i : i + self.cfg.batch_size] for i in range(0, len(order), self.cfg.batch_size)
+        ]
+
+    def loss(
+        self, recs: list[SceneRecord], kl: float, rng: random.Random | None, opt=None
+    ) -> float:
+        """Mean loss over a recursive run; random sub-sequences when training (rng given)."""
+        cfg = self.cfg
+        length = min(r.num_views for r in recs)
+        if rng is not None:
+            length = min(cfg.sequence, length)
+        start = [rng.randint(0, r.num_views - length) if rng else 0 for r in recs]
+        occ = _stack([r.gt_occupancy for r in recs], cfg.device)
+        sem = _stack([r.gt_semantics for r in recs], cfg.device, torch.long)
+        belief = Belief.prior(self.grid, self.model.cfg.num_classes, len(recs), cfg.device)
+        total = 0.0
+        for k in range(length):
+            pred = self.model(belief, _evidence(recs, start, k, cfg.device))
+            loss = _map_loss(pred, occ, sem, kl, cfg)
+            if opt is not None:
+                _step(opt, loss, self.model)
+            total += float(loss.detach())
+            belief = Belief(pred.alpha.detach(), pred.beta.detach(), pred.lam.detach())
+        return total / length
+
+    def val_batches(self) -> list[list[SceneRecord]]:
+        recs, n = self.val_set.records, self.cfg.batch_size
+        return [recs[i : i + n] for i in range(0, len(recs), n)]
+
+    @torch.no_grad()
+    def metrics(self) -> dict:
+        """Mean metrics after 10 recursive updates, for the model and for classical fusion."""
+        sums: dict[str, float] = {}
+        dev = self.cfg.device
+        for r in self.val_set:
+            learned = Belief.prior(self.grid, self.val_set.num_classes, 1, dev)
+            classical = learned.clone()
+            for i in range(min(10, r.num_views)):
+                ev = _evidence([r], [0], i, dev)
+                learned = self.model(learned, ev)
+                classical = update(classical, ev)
+            for name, b in (("cnabu", learned), ("classical", classical)):
+                for m, v in map_metrics(b.to("cpu"), _gt(r.gt_occupancy, r.gt_semantics)).items():
+                    sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_set)
+        return sums
 
 
-@torch.no_grad()
-def evaluate_sequences(
-    model: ObservationCNABU, data: SceneDataset, views: int, device: str
-) -> dict:
-    """Mean metrics after `views` recursive updates, for the model and for classical fusion."""
-    model.eval()
-    sums: dict[str, float] = {}
-    for r in data:
-        k = min(views, r.num_views)
-        learned = Belief.prior(data.grid, data.num_classes, 1, device)
-        classical = learned.clone()
-        for i in range(k):
-            ev = r.evidence(i)
-            ev = Evidence(ev.occupied.to(device), ev.free.to(device), ev.semantic.to(device))
-            learned = model(learned, ev)
-            classical = update(classical, ev)
-        gt = GroundTruth(
-            torch.from_numpy(r.gt_occupancy), torch.from_numpy(r.gt_semantics.astype("int64")), None
+@dataclass
+class PushSample:
+    belief: Belief
+    maps: torch.Tensor
+    occ_after: torch.Tensor
+    sem_after: torch.Tensor
+    changed: torch.Tensor
+
+
+class PushTask:
+    """Training of the manipulation CNABU on (belief after the views, push) -> scene after."""
+
+    kind = "push"
+
+    def __init__(self, cfg: TrainConfig, train_set: SceneDataset, val_set: SceneDataset):
+        from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+
+        self.cfg, self.grid = cfg, train_set.grid
+        updater = (
+            load_observation_updater(cfg.obs_weights)
+            if cfg.obs_weights
+            else ClassicalUpdater(self.grid)
         )
-        for name, b in (("cnabu", learned), ("classical", classical)):
-            for m, v in map_metrics(b, gt).items():
-                sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v
-    model.train()
-    return {k: v / len(data) for k, v in sums.items()}
+        if updater.grid != self.grid:
+            raise ValueError(f"obs_weights grid {updater.grid} != data grid {self.grid}")
+        self.train_samples = self._samples(train_set, updater)
+        self.val_samples = self._samples(val_set, updater)
+        if not self.train_samples or not self.val_samples:
+            raise ValueError("push training needs datasets generated with --pushes 1")
+        net = NetConfig(
+            height_bins=self.grid.shape[2], num_classes=train_set.num_classes, width=cfg.width
+        )
+        self.model = PushCNABU(net).to(cfg.device)
+
+    def _samples(self, data: SceneDataset, updater) -> list[PushSample]:
+        out = []
+        for r in tqdm(data, desc="pre-push beliefs", unit="scene", leave=False):
+            if r.push is None:
+                continue
+            p = r.push
+            maps = push_maps(
+                torch.from_numpy(p.start), torch.from_numpy(p.end), p.width, tuple(p.z), self.grid
+            )
+            occ_after = torch.from_numpy(p.gt_occupancy_after)
+            sem_after = torch.from_numpy(p.gt_semantics_after.astype("int64"))
+            changed = (occ_after != torch.from_numpy(r.gt_occupancy)).any(dim=-1) | (
+                sem_after != torch.from_numpy(r.gt_semantics.astype("int64"))
+            )
+            belief = Belief.prior(self.grid, data.num_classes)
+            for k in range(r.num_views):
+                belief = updater.update(belief, r.evidence(k)).to("cpu")
+            out.append(PushSample(belief, maps, occ_after, sem_after, changed))
+        return out
+
+    def batches(self, rng: random.Random) -> list[list[PushSample]]:
+        order = list(self.train_samples)
+        rng.shuffle(order)
+        return [
+            order[i : i + self.cfg.batch_size] for i in range(0, len(order), self.cfg.batch_size)
+        ]
+
+    def _forward(self, batch: list[PushSample]):
+        dev = self.cfg.device
+        belief = Belief(
+            *(
+                torch.cat([getattr(s.belief, f) for s in batch]).to(dev)
+                for f in ("alpha", "beta", "lam")
+            )
+        )
+        maps = torch.stack([s.maps for s in batch]).to(dev)
+        return self.model(belief, maps)
+
+    def loss(self, batch: list[PushSample], kl: float, rng=None, opt=None) -> float:
+        dev = self.cfg.device
+        pred, p_changed = self._forward(batch)
+        occ = torch.stack([s.occ_after for s in batch]).to(dev)
+        sem = torch.stack([s.sem_after for s in batch]).to(dev)
+        changed = torch.stack([s.changed for s in batch]).to(dev).float()
+        weight = 1 + (self.cfg.changed_weight - 1) * changed
+        bce = F.binary_cross_entropy(p_changed.clamp(1e-6, 1 - 1e-6), changed, weight=weight)
+        loss = _map_loss(pred, occ, sem, kl, self.cfg) + bce
+        if opt is not None:
+            _step(opt, loss, self.model)
+        return float(loss.detach())
+
+    def val_batches(self) -> list[list[PushSample]]:
+        s, n = self.val_samples, self.cfg.batch_size
+        return [s[i : i + n] for i in range(0, len(s), n)]
+
+    @torch.no_grad()
+    def metrics(self) -> dict:
+        """Post-push metrics of the push model and of the 'nothing moved' prior."""
+        sums: dict[str, float] = {}
+        for s in self.val_samples:
+            pred, _ = self._forward([s])
+            gt = GroundTruth(s.occ_after, s.sem_after, None)
+            for name, b in (("push_model", pred.to("cpu")), ("prior", s.belief)):
+                for m, v in map_metrics(b, gt).items():
+                    sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_samples)
+        return sums
 
 
-def save_checkpoint(path: Path, model: ObservationCNABU, grid: GridSpec, extra: dict) -> None:
+def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, model: torch.nn.Module) -> None:
+    opt.zero_grad()
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), 5.0)
+    opt.step()
+
+
+def save_checkpoint(
+    path: Path, kind: str, model: torch.nn.Module, grid: GridSpec, extra: dict
+) -> None:
     """Atomic checkpoint with everything needed to rebuild and check the model."""
     data = {
         "version": CHECKPOINT_VERSION,
-        "kind": "obs",
+        "kind": kind,
         "net": asdict(model.cfg),
         "grid": {k: v.tolist() for k, v in grid.to_dict().items()},
         "model": model.state_dict(),
@@ -171,16 +306,15 @@ def train(cfg: TrainConfig) -> dict:
     train_set, val_set = SceneDataset(cfg.data), SceneDataset(cfg.val)
     if val_set.grid != train_set.grid or val_set.num_classes != train_set.num_classes:
         raise ValueError(f"val data {cfg.val}: grid/classes differ from training data {cfg.data}")
-    grid = train_set.grid
-    net = NetConfig(height_bins=grid.shape[2], num_classes=train_set.num_classes, width=cfg.width)
-    model = ObservationCNABU(net).to(cfg.device)
+    task = (ObsTask if cfg.model == "obs" else PushTask)(cfg, train_set, val_set)
+    model, grid = task.model, task.grid
     opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     history: list[dict] = []
     best, epoch0, stale = math.inf, 0, 0
     if cfg.resume and (out / "last.pt").exists():
-        ck = load_checkpoint(out / "last.pt", grid, train_set.num_classes)
+        ck = load_checkpoint(out / "last.pt", grid, train_set.num_classes, kind=cfg.model)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         history, best, epoch0, stale = ck["history"], ck["best_val"], ck["epoch"] + 1, ck["stale"]
@@ -190,26 +324,17 @@ def train(cfg: TrainConfig) -> dict:
     start_time = time.time()
     for epoch in range(epoch0, cfg.epochs):
         kl = cfg.kl_weight * min(1.0, epoch / max(cfg.anneal_epochs, 1))
-        order = list(range(len(train_set)))
-        rng.shuffle(order)
         losses = []
-        bar = tqdm(
-            range(0, len(order), cfg.batch_size),
-            desc=f"epoch {epoch + 1}/{cfg.epochs}",
-            unit="batch",
-        )
-        for i in bar:
-            recs = [train_set.records[j] for j in order[i : i + cfg.batch_size]]
-            length = min(cfg.sequence, min(r.num_views for r in recs))
-            start = [rng.randint(0, r.num_views - length) for r in recs]
-            losses.append(
-                sequence_loss(
-                    model, recs, start, length, grid, kl, cfg.occupied_weight, cfg.device, opt
-                )
-            )
+        bar = tqdm(task.batches(rng), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
+        model.train()
+        for batch in bar:
+            losses.append(task.loss(batch, kl, rng, opt))
             bar.set_postfix(loss=f"{losses[-1]:.3f}")
-        val_loss = _val_loss(model, val_set, cfg, kl)
-        metrics = evaluate_sequences(model, val_set, 10, cfg.device)
+        model.eval()
+        with torch.no_grad():
+            val = [task.loss(b, kl) for b in task.val_batches()]
+        metrics = task.metrics()
+        val_loss = sum(val) / len(val)
         row = {
             "epoch": epoch + 1,
             "train_loss": sum(losses) / len(losses),
@@ -233,9 +358,9 @@ def train(cfg: TrainConfig) -> dict:
             "train_config": _jsonable(cfg),
             "rng": _rng_state(rng),
         }
-        save_checkpoint(out / "last.pt", model, grid, extra)
+        save_checkpoint(out / "last.pt", task.kind, model, grid, extra)
         if improved:
-            save_checkpoint(out / "best.pt", model, grid, extra)
+            save_checkpoint(out / "best.pt", task.kind, model, grid, extra)
         (out / "history.json").write_text(json.dumps(history, indent=1))
         print(json.dumps(row))
         if stale >= cfg.patience:
@@ -245,26 +370,13 @@ def train(cfg: TrainConfig) -> dict:
     return {"history": history, "best_val": best, "out": str(out)}
 
 
-@torch.no_grad()
-def _val_loss(model: ObservationCNABU, data: SceneDataset, cfg: TrainConfig, kl: float) -> float:
-    model.eval()
-    vals = []
-    for i in range(0, len(data), cfg.batch_size):
-        recs = data.records[i : i + cfg.batch_size]
-        length = min(r.num_views for r in recs)
-        vals.append(
-            sequence_loss(
-                model, recs, [0] * len(recs), length, data.grid, kl, cfg.occupied_weight, cfg.device
-            )
-        )
-    model.train()
-    return sum(vals) / len(vals)
-
-
 def load_checkpoint(
-    path: str | os.PathLike, grid: GridSpec | None = None, num_classes: int | None = None
+    path: str | os.PathLike,
+    grid: GridSpec | None = None,
+    num_classes: int | None = None,
+    kind: str | None = None,
 ) -> dict:
-    """Read a CNABU checkpoint, checking its version, grid and class count when given."""
+    """Read a CNABU checkpoint, checking its version, kind, grid and class count when given."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"CNABU checkpoint {path} not found")
@@ -276,6 +388,8 @@ def load_checkpoint(
         ) from e
     if not isinstance(ck, dict) or ck.get("version") != CHECKPOINT_VERSION or "model" not in ck:
         raise ValueError(f"{path}: not a CNABU checkpoint of version {CHECKPOINT_VERSION}")
+    if kind is not None and ck.get("kind") != kind:
+        raise ValueError(f"{path}: a {ck.get('kind')!r} checkpoint, expected {kind!r}")
     ck_grid = GridSpec.from_dict(ck["grid"])
     if grid is not None and ck_grid != grid:
         raise ValueError(f"{path}: checkpoint grid {ck_grid} does not match {grid}")

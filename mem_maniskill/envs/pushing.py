@@ -141,6 +141,16 @@ def plan_push(
     points = torch.cat([pre[None], enter, stroke, leave])
     plan = PushPlan(False, "unreachable", start, end)
 
+    # Cheap test first: the gripper's corridor from the front to the start must be free.
+    across = torch.linspace(-cfg.tool_width / 2, cfg.tool_width / 2, 5)
+    corridor = enter[:, None, :] + torch.stack([across, torch.zeros(5), torch.zeros(5)], -1)
+    objects = world.without(*[n for n in world.names if n != "object"])
+    if len(objects.kind) and bool(
+        (objects.signed_distance(corridor.to(objects.pose.device)) < cfg.approach_margin).any()
+    ):
+        plan.reason = "approach_blocked:object"
+        return plan
+
     kin = planner.kin[PUSH_TIP]
     dev = kin.device
     poses = torch.eye(4).repeat(len(points), 1, 1)
