@@ -126,7 +126,7 @@ class ObsTask:
         ]
 
     def loss(
-        self, recs: list[SceneRecord], kl: float, rng: random.Random | None, opt=None
+        self, recs: list[SceneRecord], kl: float, rng: random.Random | None = None, opt=None
     ) -> float:
         """Mean loss over a recursive run; random sub-sequences when training (rng given)."""
         cfg = self.cfg
