@@ -115,7 +115,8 @@ def eval_belief(cfg: EvalBeliefConfig) -> None:
             r = result[name]
             print(
                 f"  {name:10s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "
-                f"occ ECE {r['occ_ece']:.4f}  sem ECE {r['sem_ece']:.4f}  {r['ms_per_update']:.1f} ms/update"
+                f"occ ECE {r['occ_ece']:.4f}  sem ECE {r['sem_ece']:.4f}  "
+                f"{r['ms_per_update']:.1f} ms/update"
             )
 
 

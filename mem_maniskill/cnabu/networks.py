@@ -17,7 +17,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import Evidence
+from mem_maniskill.mapping.fusion import Evidence, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.swept import swept_mask
 
@@ -99,21 +99,40 @@ def params_to_belief(out: torch.Tensor, z: int) -> Belief:
     return Belief(alpha.contiguous(), beta.contiguous(), ev[:, 2 * z :].contiguous())
 
 
+def _inverse_softplus(y: torch.Tensor) -> torch.Tensor:
+    y = y.clamp(min=1e-4)
+    return y + torch.log(-torch.expm1(-y))
+
+
+def belief_params(belief: Belief) -> torch.Tensor:
+    """Belief -> [B, 2Z + C, X, Y] pre-activations that `params_to_belief` maps back to it."""
+    alpha = belief.alpha.permute(0, 3, 1, 2)
+    beta = belief.beta.permute(0, 3, 1, 2)
+    return _inverse_softplus(torch.cat([alpha, beta, belief.lam], dim=1) - 1.0)
+
+
 class ObservationCNABU(nn.Module):
-    """Learned observation update: (belief_{t-1}, evidence_t) -> belief_t."""
+    """Learned observation update: (belief_{t-1}, evidence_t) -> belief_t.
+
+    The network predicts a correction on top of the classical conjugate update (in the
+    softplus pre-activation space) and starts as exactly that update (zero-initialised head),
+    so it learns map completion and calibration instead of re-learning the sensor model.
+    """
 
     def __init__(self, cfg: NetConfig):
         super().__init__()
         self.cfg = cfg
         feat = 2 * (2 * cfg.height_bins + cfg.num_classes + 1)
         self.net = UNet2D(feat, 2 * cfg.height_bins + cfg.num_classes, cfg.width, cfg.levels)
+        nn.init.zeros_(self.net.head.weight)
+        nn.init.zeros_(self.net.head.bias)
 
     def forward(self, belief: Belief, evidence: Evidence) -> Belief:
         x = torch.cat(
             [belief_features(belief), evidence_features(evidence, self.cfg.num_classes)], dim=1
         )
-        return params_to_belief(self.net(x), self.cfg.height_bins)
-
+        base = belief_params(update(belief, evidence))
+        return params_to_belief(base + self.net(x), self.cfg.height_bins)
 
 def push_maps(
     start: torch.Tensor, end: torch.Tensor, width: float, z: tuple[float, float], grid: GridSpec
@@ -148,7 +167,7 @@ class PushCNABU(nn.Module):
         self.net = UNet2D(feat, 2 * cfg.height_bins + cfg.num_classes + 1, cfg.width, cfg.levels)
 
     def forward(self, belief: Belief, maps: torch.Tensor) -> tuple[Belief, torch.Tensor]:
-        """maps: [B, 5, X, Y] from `push_maps`. Returns the blended belief and P(changed) [B, X, Y]."""
+        """maps [B, 5, X, Y] from `push_maps` -> (blended belief, P(changed) [B, X, Y])."""
         out = self.net(torch.cat([belief_features(belief), maps], dim=1))
         pred = params_to_belief(out[:, :-1], self.cfg.height_bins)
         p = torch.sigmoid(out[:, -1])

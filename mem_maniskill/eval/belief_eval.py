@@ -56,7 +56,7 @@ class EvalBeliefConfig:
 
 
 def eval_belief(cfg: EvalBeliefConfig) -> dict:
-    """Run the comparison; returns {updater: {occ_miou, sem_miou, occ_ece, sem_ece, ms_per_update}}."""
+    """Run the comparison: {updater: {occ_miou, sem_miou, occ_ece, sem_ece, ms_per_update}}."""
     unknown = set(cfg.updater) - {"classical", "cnabu"}
     if unknown:
         raise ValueError(f"updater={sorted(unknown)}: allowed 'classical', 'cnabu'")

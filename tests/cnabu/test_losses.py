@@ -64,13 +64,17 @@ def test_push_model_keeps_unchanged_cells_and_outputs_probabilities():
 
     torch.manual_seed(0)
     grid = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
-    maps = push_maps(torch.tensor([0.0, 0.75]), torch.tensor([0.0, 0.9]), 0.09, (0.0075, 0.0725), grid)
+    start, end = torch.tensor([0.0, 0.75]), torch.tensor([0.0, 0.9])
+    maps = push_maps(start, end, 0.09, (0.0075, 0.0725), grid)
     assert maps.shape == (5, 80, 40)
     swept = maps[0] > 0
     assert swept[40, 10] and not swept[10, 10]  # x = 0.005, y = 0.805 is on the stroke
     model = PushCNABU(NetConfig(width=8))
-    belief = Belief(1 + 5 * torch.rand(1, 80, 40, 26), 1 + 5 * torch.rand(1, 80, 40, 26),
-                    1 + 5 * torch.rand(1, 15, 80, 40))
+    belief = Belief(
+        1 + 5 * torch.rand(1, 80, 40, 26),
+        1 + 5 * torch.rand(1, 80, 40, 26),
+        1 + 5 * torch.rand(1, 15, 80, 40),
+    )
     with torch.no_grad():
         out, p = model(belief, maps[None])
     assert p.shape == (1, 80, 40) and float(p.min()) >= 0 and float(p.max()) <= 1

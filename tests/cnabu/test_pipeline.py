@@ -113,8 +113,17 @@ def test_checkpoint_and_dataset_errors(tiny_data, tmp_path):
 def test_push_data_train_predict(tmp_path):
     from mem_maniskill.cnabu.inference import load_push_predictor
 
-    cfg = GenerateConfig(split="val", scenes=1, out=tmp_path / "push", workers=1, views=2, max_tries=20,
-                         camera_width=160, camera_height=120, pushes=1)
+    cfg = GenerateConfig(
+        split="val",
+        scenes=1,
+        out=tmp_path / "push",
+        workers=1,
+        views=2,
+        max_tries=20,
+        camera_width=160,
+        camera_height=120,
+        pushes=1,
+    )
     manifest = generate(cfg)
     rec = SceneDataset(cfg.out).records[0]
     assert manifest["config"]["pushes"] == 1 and rec.push is not None
@@ -122,11 +131,22 @@ def test_push_data_train_predict(tmp_path):
     assert p.gt_occupancy_after.shape == rec.gt_occupancy.shape
     assert float(p.displacement.max()) > 0.005  # something moved
     assert (p.gt_occupancy_after != rec.gt_occupancy).any()
-    res = train(TrainConfig(model="push", data=cfg.out, val=cfg.out, out=tmp_path / "run", epochs=1,
-                            batch_size=1, width=8, threads=1))
+    res = train(
+        TrainConfig(
+            model="push",
+            data=cfg.out,
+            val=cfg.out,
+            out=tmp_path / "run",
+            epochs=1,
+            batch_size=1,
+            width=8,
+            threads=1,
+        )
+    )
     assert "push_model/sem_miou" in res["history"][0] and "prior/sem_miou" in res["history"][0]
     pred, p_changed = load_push_predictor(tmp_path / "run" / "best.pt").predict(
-        Belief.prior(GridSpec.from_dict(manifest["grid"]), 15), p.swept)
+        Belief.prior(GridSpec.from_dict(manifest["grid"]), 15), p.swept
+    )
     assert p_changed.shape == (1, 80, 40) and float(pred.beta.min()) >= 1
     with pytest.raises(ValueError, match="'push' checkpoint, expected 'obs'"):
         load_observation_updater(tmp_path / "run" / "best.pt")
