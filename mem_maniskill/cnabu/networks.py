@@ -134,6 +134,7 @@ class ObservationCNABU(nn.Module):
         base = belief_params(update(belief, evidence))
         return params_to_belief(base + self.net(x), self.cfg.height_bins)
 
+
 def push_maps(
     start: torch.Tensor, end: torch.Tensor, width: float, z: tuple[float, float], grid: GridSpec
 ) -> torch.Tensor:

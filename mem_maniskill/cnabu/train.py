@@ -57,6 +57,8 @@ class TrainConfig:
     """The KL term ramps from 0 to kl_weight over these epochs."""
     occupied_weight: float = 3.0
     """Weight of occupied voxels in the occupancy loss (they are ~15 % of the grid)."""
+    object_weight: float = 3.0
+    """Weight of object cells (vs background, ~60 % of the map) in the semantic loss."""
     changed_weight: float = 3.0
     """push: weight of changed cells in the P(changed) loss."""
     patience: int = 4

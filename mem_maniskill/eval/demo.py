@@ -14,6 +14,7 @@ import imageio.v2 as imageio
 import numpy as np
 from tqdm import tqdm
 
+from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.visualize import (
@@ -24,7 +25,7 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
+from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
@@ -34,7 +35,7 @@ from mem_maniskill.planning.views import view_sequence
 
 @dataclass
 class DemoConfig:
-    """`mem demo`: one episode of camera views with classical evidential fusion."""
+    """`mem demo`: one episode of camera views, each fused into the evidential belief."""
 
     seed: int = 3
     """Scene seed."""
@@ -45,7 +46,11 @@ class DemoConfig:
     views: Literal["fixed", "random"] = "fixed"
     """Fixed view set in spread-out order, or random actions of the 6D view space."""
     grid: Literal["paper", "coarse"] = "paper"
-    """Map resolution: 5 mm (paper) or 1 cm (coarse)."""
+    """Map resolution of the classical updater: 5 mm (paper) or 1 cm (coarse)."""
+    updater: Literal["classical", "cnabu"] = "classical"
+    """Belief update: classical fusion, or the learned CNABU (on the grid it was trained for)."""
+    weights: Path | None = None
+    """CNABU checkpoint (default: the shipped assets/weights/cnabu_obs.pt)."""
     camera_width: int = 640
     camera_height: int = 480
     video: bool = True
@@ -71,7 +76,12 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     )
     u = env.unwrapped
     obs, _ = env.reset(seed=cfg.seed)
-    grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
+    if cfg.updater == "cnabu":
+        updater = load_observation_updater(cfg.weights, cfg.device)
+        grid = updater.grid
+    else:
+        grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
+        updater = ClassicalUpdater(grid)
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
     belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
     fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
@@ -96,7 +106,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         if move.feasible:
             frame = u.camera_frame(u.get_obs())
             evidence = fuse(Observation.from_frame(frame, cfg.device), grid, fusion)
-            belief = update(belief, evidence, fusion)
+            belief = updater.update(belief, evidence)
         m = map_metrics(belief, gt)
         steps.append(
             {
