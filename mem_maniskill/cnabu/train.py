@@ -105,7 +105,10 @@ def _gt(occupancy, semantics) -> GroundTruth:
 def _map_loss(
     b: Belief, occ: torch.Tensor, sem: torch.Tensor, kl: float, cfg: TrainConfig
 ) -> torch.Tensor:
-    return beta_loss(b.alpha, b.beta, occ, kl, cfg.occupied_weight) + dirichlet_loss(b.lam, sem, kl)
+    weight = torch.full((b.num_classes,), cfg.object_weight)
+    weight[0] = 1.0
+    occ_loss = beta_loss(b.alpha, b.beta, occ, kl, cfg.occupied_weight)
+    return occ_loss + dirichlet_loss(b.lam, sem, kl, class_weight=weight)
 
 
 class ObsTask:
@@ -334,7 +337,8 @@ def train(cfg: TrainConfig) -> dict:
             bar.set_postfix(loss=f"{losses[-1]:.3f}")
         model.eval()
         with torch.no_grad():
-            val = [task.loss(b, kl) for b in task.val_batches()]
+            # At the final KL weight, so that validation losses compare across epochs.
+            val = [task.loss(b, cfg.kl_weight) for b in task.val_batches()]
         metrics = task.metrics()
         val_loss = sum(val) / len(val)
         row = {
