@@ -1,5 +1,6 @@
 """`mem train-cnabu`: train a CNABU network on generated data, with validation every epoch,
 TensorBoard logs, atomic checkpoints (config and grid embedded), resume and early stopping.
+OUT/weights.pt is the best checkpoint without optimizer state, the file that ships.
 
 The observation model is trained as it is used: applied recursively over each scene's view
 sequence starting from the prior, with the loss after every update (gradients are cut
@@ -373,7 +374,20 @@ def train(cfg: TrainConfig) -> dict:
             print(f"early stop: no better validation loss for {cfg.patience} epochs")
             break
     writer.close()
+    slim_checkpoint(out / "best.pt", out / "weights.pt")
     return {"history": history, "best_val": best, "out": str(out)}
+
+
+def slim_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> None:
+    """Copy a checkpoint without optimizer/RNG state, weights in float16: what ships."""
+    ck = load_checkpoint(src)
+    keep = {
+        k: ck[k] for k in ("version", "kind", "net", "grid", "epoch", "history", "train_config")
+    }
+    keep["model"] = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
+    tmp = Path(dst).with_suffix(".tmp")
+    torch.save(keep, tmp)
+    os.replace(tmp, dst)
 
 
 def load_checkpoint(

@@ -1,0 +1,79 @@
+"""The shipped CNABU weights load by default, fit the coarse grid and improve the map of a
+real scene over classical fusion; missing or corrupt files give clear errors."""
+
+import pytest
+import torch
+
+from mem_maniskill.cnabu import inference
+from mem_maniskill.cnabu.inference import (
+    ClassicalUpdater,
+    default_weights,
+    load_observation_updater,
+    load_push_predictor,
+)
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import fuse
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.metrics import map_metrics
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.views import view_sequence
+
+
+def test_shipped_weights_load_and_are_small():
+    for kind in ("obs", "push"):
+        path = default_weights(kind)
+        assert path.is_file() and path.stat().st_size < 5e6
+    obs = load_observation_updater()
+    push = load_push_predictor()
+    assert obs.grid == push.grid == GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+
+
+def test_cnabu_beats_classical_occupancy_on_a_real_scene(shelf_env):
+    u = shelf_env.unwrapped
+    shelf_env.reset(seed=200_005)
+    cnabu = load_observation_updater()
+    grid = cnabu.grid
+    classical = ClassicalUpdater(grid)
+    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    beliefs = {"c": Belief.prior(grid, NUM_CLASSES), "n": Belief.prior(grid, NUM_CLASSES)}
+    views = view_sequence("fixed", u.task_config.shelf, 0)
+    fused = 0
+    while fused < 4:
+        p, t = next(views)
+        if u.move_camera(p[None], t[None])[0].feasible:
+            ev = fuse(Observation.from_frame(u.camera_frame()), grid)
+            beliefs["c"] = classical.update(beliefs["c"], ev)
+            beliefs["n"] = cnabu.update(beliefs["n"], ev)
+            fused += 1
+    mc, mn = map_metrics(beliefs["c"], gt), map_metrics(beliefs["n"], gt)
+    assert mn["occ_miou"] > mc["occ_miou"] + 0.1
+    assert mn["occ_ece"] <= mc["occ_ece"]
+    assert float(beliefs["n"].alpha.min()) >= 1
+
+
+def test_missing_or_corrupt_weights(monkeypatch, tmp_path):
+    monkeypatch.setattr(inference, "WEIGHTS_DIR", tmp_path)
+    with pytest.raises(FileNotFoundError, match="classical updater"):
+        load_observation_updater()
+    (tmp_path / "cnabu_push.pt").write_bytes(b"\x00" * 64)
+    with pytest.raises(ValueError, match="not a readable CNABU checkpoint"):
+        load_push_predictor()
+    with pytest.raises(ValueError, match="kind"):
+        default_weights("grasp")
+    # The classical update needs no file.
+    grid = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+    b = ClassicalUpdater(grid).update(Belief.prior(grid, 15), fuse_nothing(grid))
+    assert torch.equal(b.alpha, torch.ones_like(b.alpha))
+
+
+def fuse_nothing(grid):
+    from mem_maniskill.mapping.fusion import Evidence
+
+    x, y, z = grid.shape
+    return Evidence(
+        torch.zeros(1, x, y, z, dtype=torch.bool),
+        torch.zeros(1, x, y, z, dtype=torch.bool),
+        torch.full((1, x, y), -1),
+    )
