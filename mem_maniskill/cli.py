@@ -28,12 +28,15 @@ class SceneConfig:
 
 @dataclass
 class BenchConfig:
-    """`mem bench fusion|env`: timings compared against a reference in the same run."""
+    """`mem bench fusion|env|vig`: timings compared against a reference in the same run."""
 
-    what: tyro.conf.Positional[Literal["fusion", "env"]]
-    """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves."""
+    what: tyro.conf.Positional[Literal["fusion", "env", "vig"]]
+    """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves;
+    vig: batched VIG of the 300 fixed views vs a per-ray reference."""
     frames: int = 10
-    """Frames (fusion) or camera moves (env) to time."""
+    """Frames (fusion) or camera moves (env) to time; vig: reference views = frames // 5."""
+    stride: int = 16
+    """vig: pixel stride of the cast rays."""
     seed: int = 3
     device: str = "cpu"
 
@@ -83,7 +86,7 @@ def demo(cfg: DemoConfig) -> None:
 def bench(cfg: BenchConfig) -> None:
     from mem_maniskill.eval import bench as b
 
-    result = b.bench_fusion(cfg) if cfg.what == "fusion" else b.bench_env(cfg)
+    result = {"fusion": b.bench_fusion, "env": b.bench_env, "vig": b.bench_vig}[cfg.what](cfg)
     print(json.dumps(result, indent=1))
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import torch
 
 from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
@@ -139,4 +140,42 @@ def bench_env(cfg) -> dict:
         "moves": cfg.frames,
         "feasible": int(feasible),
         "camera": [u.task_config.camera.width, u.task_config.camera.height],
+    }
+
+
+def bench_vig(cfg) -> dict:
+    """VIG of the 300 fixed views on a 5 mm belief (the demo's belief after 4 views): batched
+    torch vs the per-ray reference (timed on a few views, scaled to 300)."""
+    from mem_maniskill.envs.motion import look_at_pose
+    from mem_maniskill.planning.views import fixed_views
+    from mem_maniskill.planning.vig import VIGConfig, vig, vig_reference
+
+    frames, grid = _capture_frames(cfg.seed, 4)
+    belief = Belief.prior(grid, NUM_CLASSES)
+    for f in frames:
+        belief = update(belief, fuse(Observation.from_frame(f), grid))
+    shelf = ShelfTaskConfig.default().shelf
+    pos, tgt = fixed_views(shelf)
+    poses = look_at_pose(pos, tgt).to(cfg.device)
+    vcfg = VIGConfig(stride=cfg.stride, front_y=shelf.front_y)
+    p = belief.occupancy_prob().to(cfg.device)
+    vig(p, poses[:2], grid, vcfg)  # warm-up
+    start = time.perf_counter()
+    gains = vig(p, poses, grid, vcfg)
+    ours = (time.perf_counter() - start) * 1000
+    n_ref = max(1, cfg.frames // 5)
+    start = time.perf_counter()
+    ref = vig_reference(p[0].cpu(), poses[:n_ref].cpu(), grid, vcfg)
+    ref_ms = (time.perf_counter() - start) * 1000 * len(poses) / n_ref
+    return {
+        "views": len(poses),
+        "grid_shape": list(grid.shape),
+        "stride": cfg.stride,
+        "rays_per_view": (vcfg.width // cfg.stride) * (vcfg.height // cfg.stride),
+        "ms_per_300_views": round(ours, 1),
+        "reference_ms_per_300_views": round(ref_ms, 1),
+        "reference_views_timed": n_ref,
+        "ratio": round(ours / ref_ms, 5),
+        "max_abs_diff_vs_reference": round(float((gains[0, :n_ref].cpu() - ref).abs().max()), 6),
+        "best_view": int(gains[0].argmax()),
     }

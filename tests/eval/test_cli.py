@@ -65,3 +65,11 @@ def test_bench_fusion_and_env_print_ratios(capsys):
     main(["bench", "env", "--frames", "2"])
     env = json.loads(capsys.readouterr().out)
     assert env["moves"] == 2 and env["reset_s"] > 0 and env["step_s"] > 0
+
+
+def test_bench_vig_matches_its_reference(capsys):
+    main(["bench", "vig", "--frames", "5", "--stride", "64"])
+    out = json.loads(capsys.readouterr().out)
+    assert out["views"] == 300 and out["grid_shape"] == [160, 80, 52]
+    assert out["max_abs_diff_vs_reference"] < 1e-2
+    assert out["ms_per_300_views"] > 0 and out["reference_views_timed"] == 1

@@ -1,0 +1,69 @@
+"""Volumetric information gain on hand-made beliefs; batched vs per-ray reference."""
+
+import torch
+
+from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.vig import VIGConfig, entropy, vig, vig_reference
+
+GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+CFG = VIGConfig(stride=40)
+
+
+def _views(points):
+    pos = torch.tensor([p for p, _ in points])
+    tgt = torch.tensor([t for _, t in points])
+    return look_at_pose(pos, tgt)
+
+
+LEFT = ((-0.25, 0.50, 0.15), (-0.25, 0.90, 0.05))
+RIGHT = ((0.25, 0.50, 0.15), (0.25, 0.90, 0.05))
+
+
+def test_zero_for_a_known_map_and_largest_into_unknown_space():
+    known = torch.zeros(1, *GRID.shape)
+    known[0, :, 20:, :5] = 1.0
+    assert float(entropy(known).max()) == 0.0
+    assert torch.all(vig(known, _views([LEFT, RIGHT]), GRID, CFG) == 0)
+    # Unknown on the right half only: the right view gains more.
+    half = known.clone()
+    half[0, 40:] = 0.5
+    g = vig(half, _views([LEFT, RIGHT]), GRID, CFG)[0]
+    assert float(g[1]) > 2 * float(g[0]) > 0
+
+
+def test_occlusion_lowers_the_gain():
+    p = torch.full((1, *GRID.shape), 0.2)
+    free_gain = vig(p, _views([RIGHT]), GRID, CFG)[0, 0]
+    p[0, :, 1:3, :] = 0.99  # an almost certain wall across the front
+    assert float(vig(p, _views([RIGHT]), GRID, CFG)[0, 0]) < 0.7 * float(free_gain)
+
+
+def test_known_voxels_are_discounted_for_the_second_view():
+    p = torch.full((1, *GRID.shape), 0.3)
+    poses = _views([RIGHT])
+    first = vig(p, poses, GRID, CFG)[0, 0]
+    from mem_maniskill.planning.vig import visibility
+
+    seen = visibility(p[0], poses, GRID, CFG)
+    again = vig(p, poses, GRID, CFG, known=seen)[0, 0]
+    assert float(again) < 0.5 * float(first)
+
+
+def test_batched_matches_reference_and_batches_over_maps():
+    torch.manual_seed(0)
+    p = torch.rand(2, *GRID.shape) * 0.6
+    poses = _views([LEFT, RIGHT, ((0.0, 0.45, 0.25), (0.1, 0.95, 0.0))])
+    g = vig(p, poses, GRID, CFG)
+    assert g.shape == (2, 3)
+    ref = vig_reference(p[1], poses, GRID, CFG)
+    assert torch.allclose(g[1], ref, rtol=1e-4, atol=1e-3)
+
+
+def test_views_of_the_fixed_set_look_into_the_shelf():
+    from mem_maniskill.planning.views import fixed_views
+
+    pos, tgt = fixed_views(ShelfGeometry())
+    g = vig(torch.full((1, *GRID.shape), 0.5), look_at_pose(pos[::60], tgt[::60]), GRID, CFG)
+    assert bool((g > 0).all())
