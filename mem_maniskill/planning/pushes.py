@@ -1,0 +1,131 @@
+"""Push candidates: the `Push` action and the random push sampler of the POMDP-CNABU-Push
+baseline (Marques et al.).
+
+The random sampler draws start points on the frontier of confidently occupied cells (free
+cells next to them at the pusher's height) that the gripper can reach from the shelf front
+through cells the belief holds free, points each push at the nearest occupied cell with a
+little jitter, draws the length uniformly, and keeps the first candidates that the
+feasibility check (IK + collision, e.g. `MEMShelfEnv.plan_push`) accepts.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+
+
+@dataclass(frozen=True)
+class Push:
+    """A push at the fixed tool height: start (x, y) on the board, unit direction, length (m)."""
+
+    start: tuple[float, float]
+    direction: tuple[float, float]
+    length: float
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return (
+            self.start[0] + self.length * self.direction[0],
+            self.start[1] + self.length * self.direction[1],
+        )
+
+
+@dataclass
+class RandomPushConfig:
+    """Random push sampling."""
+
+    occupied_threshold: float = 0.7
+    """Cells whose occupancy in the tool's height band exceeds this are confidently occupied."""
+    band: tuple[float, float] = (0.0075, 0.0725)
+    """Height band above the board the pusher sweeps (m): the gripper body around the tool point."""
+    clearance: float = 0.03
+    """Start points lie this far (m) from the nearest occupied cell, about."""
+    jitter_deg: float = 15.0
+    min_length: float = 0.05
+    max_length: float = 0.25
+    max_tries: int = 60
+    tool_width: float = 0.09
+    """Width of the gripper's way in from the shelf front (m)."""
+
+
+def occupied_cells(
+    belief: Belief, grid: GridSpec, cfg: RandomPushConfig, index: int = 0
+) -> torch.Tensor:
+    """[X, Y] bool: confidently occupied somewhere in the pusher's height band."""
+    z = grid.origin[2] + (torch.arange(grid.shape[2]) + 0.5) * grid.voxel_size
+    band = (z >= grid.origin[2] + cfg.band[0]) & (z <= grid.origin[2] + cfg.band[1])
+    p = belief.occupancy_prob()[index].cpu()
+    return (p[..., band] > cfg.occupied_threshold).any(dim=-1)
+
+
+def reachable_cells(occupied: torch.Tensor, half_width: int) -> torch.Tensor:
+    """[X, Y] bool: cells the gripper reaches entering along +y from the front (y index 0)
+    without crossing an occupied cell within `half_width` cells to either side."""
+    wide = (
+        F.max_pool2d(occupied.float()[None, None], (2 * half_width + 1, 1), 1, (half_width, 0))[
+            0, 0
+        ]
+        > 0
+    )
+    return torch.cumsum(wide.int(), dim=1) == 0
+
+
+def frontier_cells(occupied: torch.Tensor, radius: int) -> torch.Tensor:
+    """[X, Y] bool: free cells within `radius` cells of an occupied one (Chebyshev ring)."""
+    grown = F.max_pool2d(occupied.float()[None, None], 2 * radius + 1, 1, radius)[0, 0] > 0
+    return grown & ~occupied
+
+
+class RandomPushSampler:
+    """Random pushes from the frontier of confidently occupied cells toward them."""
+
+    def __init__(self, grid: GridSpec, config: RandomPushConfig | None = None, seed: int = 0):
+        self.grid = grid
+        self.cfg = config or RandomPushConfig()
+        self.rng = np.random.RandomState(seed)
+
+    def sample(
+        self,
+        belief: Belief,
+        count: int,
+        feasible: Callable[[Push], bool] = lambda p: True,
+        index: int = 0,
+    ) -> list[Push]:
+        """Up to `count` feasible pushes (fewer when `max_tries` candidates run out)."""
+        if count < 1:
+            raise ValueError(f"count={count}: must be >= 1")
+        cfg, g = self.cfg, self.grid
+        occ = occupied_cells(belief, g, cfg, index)
+        radius = max(1, round(cfg.clearance / g.voxel_size))
+        reach = reachable_cells(occ, max(0, round(cfg.tool_width / 2 / g.voxel_size)))
+        starts = torch.nonzero(frontier_cells(occ, radius) & reach).numpy()
+        targets = torch.nonzero(occ).numpy()
+        if len(starts) == 0 or len(targets) == 0:
+            return []
+        to_world = np.array(g.origin[:2]) + 0.5 * g.voxel_size
+        out: list[Push] = []
+        for _ in range(cfg.max_tries):
+            s = starts[self.rng.randint(len(starts))]
+            nearest = targets[np.argmin(((targets - s) ** 2).sum(1))]
+            angle = math.atan2(*(nearest - s)[::-1]) + math.radians(
+                self.rng.uniform(-1, 1) * cfg.jitter_deg
+            )
+            start = to_world + s * g.voxel_size
+            push = Push(
+                (float(start[0]), float(start[1])),
+                (math.cos(angle), math.sin(angle)),
+                float(self.rng.uniform(cfg.min_length, cfg.max_length)),
+            )
+            if feasible(push):
+                out.append(push)
+                if len(out) == count:
+                    break
+        return out

@@ -1,0 +1,66 @@
+"""Random push sampling on a hand-made belief."""
+
+import math
+
+import pytest
+
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.pushes import (
+    Push,
+    RandomPushSampler,
+    frontier_cells,
+    occupied_cells,
+    reachable_cells,
+)
+
+GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+
+
+def _belief_with_box():
+    """A confidently occupied 10 x 6 cm box at x in [0, 0.1], y in [0.85, 0.91], free around."""
+    b = Belief.prior(GRID, 15)
+    b.beta[:] = 20.0  # everything confidently free ...
+    b.alpha[0, 40:50, 15:21, :12] = 50.0  # ... but the box
+    b.beta[0, 40:50, 15:21, :12] = 1.0
+    return b
+
+
+def test_frontier_surrounds_the_occupied_cells():
+    b = _belief_with_box()
+    occ = occupied_cells(b, GRID, RandomPushSampler(GRID).cfg)
+    assert int(occ.sum()) == 60
+    ring = frontier_cells(occ, 3)
+    assert not (ring & occ).any() and ring[38, 17] and not ring[30, 17]
+    reach = reachable_cells(occ, 4)
+    assert reach[45, 14] and not reach[45, 25]  # in front of the box yes, behind it no
+    assert reach[10, 39]  # far to the side, all the way back
+
+
+def test_pushes_start_near_the_box_and_point_at_it():
+    b = _belief_with_box()
+    pushes = RandomPushSampler(GRID, seed=1).sample(b, 8)
+    assert len(pushes) == 8
+    for p in pushes:
+        assert 0.05 <= p.length <= 0.25
+        assert math.hypot(*p.direction) == pytest.approx(1.0)
+        to_box = (0.05 - p.start[0], 0.88 - p.start[1])
+        assert to_box[0] * p.direction[0] + to_box[1] * p.direction[1] > 0
+        # start within ~4 cm of the box outline
+        dx = max(0.0 - p.start[0], 0.0, p.start[0] - 0.1)
+        dy = max(0.85 - p.start[1], 0.0, p.start[1] - 0.91)
+        assert math.hypot(dx, dy) < 0.045
+    again = RandomPushSampler(GRID, seed=1).sample(b, 8)
+    assert again == pushes
+
+
+def test_feasibility_filter_and_empty_belief():
+    b = _belief_with_box()
+    sampler = RandomPushSampler(GRID, seed=0)
+    assert sampler.sample(b, 3, feasible=lambda p: False) == []
+    only_left = sampler.sample(b, 3, feasible=lambda p: p.direction[0] > 0.5)
+    assert all(p.direction[0] > 0.5 for p in only_left)
+    assert RandomPushSampler(GRID).sample(Belief.prior(GRID, 15), 2) == []
+    with pytest.raises(ValueError, match="count"):
+        sampler.sample(b, 0)
+    assert Push((0.0, 0.8), (0.0, 1.0), 0.1).end == pytest.approx((0.0, 0.9))
