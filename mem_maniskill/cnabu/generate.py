@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
@@ -28,7 +29,7 @@ from mem_maniskill.cnabu.data import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
@@ -116,6 +117,21 @@ def view_candidates(
     return out
 
 
+def observed_views(
+    u, seed: int, cfg: GenerateConfig, grid: GridSpec, device: str = "cpu"
+) -> Iterator[tuple[np.ndarray, Evidence]]:
+    """Move the camera through the scene's candidate views; yield (action, evidence) of the
+    first `cfg.views` feasible ones."""
+    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
+    done = 0
+    for action, position, target in view_candidates(seed, cfg, u.task_config.shelf):
+        if done == cfg.views:
+            return
+        if u.move_camera(position[None], target[None])[0].feasible:
+            done += 1
+            yield action, fuse(Observation.from_frame(u.camera_frame(), device), grid, fusion)
+
+
 def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     """Reset scene `seed`, visit views until `cfg.views` are feasible, return the record."""
     env = _worker_env(cfg)
@@ -123,18 +139,12 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     env.reset(seed=seed)
     grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
-    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
     occ, free, sem, actions = [], [], [], []
-    for action, position, target in view_candidates(seed, cfg, u.task_config.shelf):
-        if not u.move_camera(position[None], target[None])[0].feasible:
-            continue
-        ev = fuse(Observation.from_frame(u.camera_frame()), grid, fusion)
+    for action, ev in observed_views(u, seed, cfg, grid):
         occ.append(ev.occupied[0].numpy())
         free.append(ev.free[0].numpy())
         sem.append(ev.semantic[0].numpy().astype(np.int8))
         actions.append(action)
-        if len(occ) == cfg.views:
-            break
     if not occ:
         raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
     rng = np.random.RandomState(seed + 104729)

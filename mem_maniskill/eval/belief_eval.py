@@ -14,15 +14,14 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.generate import GenerateConfig, view_candidates
+from mem_maniskill.cnabu.generate import GenerateConfig, observed_views
 from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -72,19 +71,13 @@ def eval_belief(cfg: EvalBeliefConfig) -> dict:
     for seed in tqdm(seeds, desc="eval-belief", unit="scene"):
         env.reset(seed=seed)
         if grid is None:
-            from mem_maniskill.mapping.grid import GridSpec
-
             grid = GridSpec.preset("coarse", u.task_config.shelf.interior_min)
         updaters = {"classical": ClassicalUpdater(grid), "cnabu": cnabu}
         beliefs = {n: Belief.prior(grid, NUM_CLASSES, device=cfg.device) for n in cfg.updater}
         times = {n: 0.0 for n in cfg.updater}
         gt = ground_truth(Primitives(**u.object_primitives()), grid)
-        fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
         done = 0
-        for _, position, target in view_candidates(seed, gen, u.task_config.shelf):
-            if not u.move_camera(position[None], target[None])[0].feasible:
-                continue
-            ev = fuse(Observation.from_frame(u.camera_frame(), cfg.device), grid, fusion)
+        for _, ev in observed_views(u, seed, gen, grid, cfg.device):
             for n in cfg.updater:
                 t0 = time.perf_counter()
                 beliefs[n] = updaters[n].update(beliefs[n], ev)
@@ -92,8 +85,6 @@ def eval_belief(cfg: EvalBeliefConfig) -> dict:
                     torch.cuda.synchronize()
                 times[n] += time.perf_counter() - t0
             done += 1
-            if done == cfg.views:
-                break
         for n in cfg.updater:
             m = map_metrics(beliefs[n].to("cpu"), gt)
             m["ms_per_update"] = 1000 * times[n] / max(done, 1)

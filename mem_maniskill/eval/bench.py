@@ -171,7 +171,7 @@ def bench_vig(cfg) -> dict:
         "views": len(poses),
         "grid_shape": list(grid.shape),
         "stride": cfg.stride,
-        "rays_per_view": (vcfg.width // cfg.stride) * (vcfg.height // cfg.stride),
+        "rays_per_view": (vcfg.camera.width // cfg.stride) * (vcfg.camera.height // cfg.stride),
         "ms_per_300_views": round(ours, 1),
         "reference_ms_per_300_views": round(ref_ms, 1),
         "reference_views_timed": n_ref,

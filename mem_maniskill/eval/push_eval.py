@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.generate import GenerateConfig, random_push, view_candidates
+from mem_maniskill.cnabu.generate import GenerateConfig, observed_views, random_push
 from mem_maniskill.cnabu.inference import (
     ClassicalUpdater,
     load_observation_updater,
@@ -26,10 +26,8 @@ from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
 
 
 @dataclass
@@ -72,16 +70,9 @@ def eval_push_model(cfg: EvalPushConfig) -> dict:
     count, collisions, ms = 0, 0, 0.0
     for seed in tqdm(parse_seeds(cfg.seeds), desc="eval-push-model", unit="scene"):
         env.reset(seed=seed)
-        fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
         belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
-        done = 0
-        for _, position, target in view_candidates(seed, gen, u.task_config.shelf):
-            if u.move_camera(position[None], target[None])[0].feasible:
-                ev = fuse(Observation.from_frame(u.camera_frame(), cfg.device), grid, fusion)
-                belief = updater.update(belief, ev)
-                done += 1
-                if done == cfg.views:
-                    break
+        for _, ev in observed_views(u, seed, gen, grid, cfg.device):
+            belief = updater.update(belief, ev)
         prior, predicted = belief, belief
         rng = np.random.RandomState(seed + 104729)
         for _ in range(cfg.pushes):

@@ -10,11 +10,11 @@ after Marques et al.). `vig_reference` is a per-ray loop with the same definitio
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
+from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.mapping.grid import GridSpec
 
 
@@ -22,11 +22,10 @@ from mem_maniskill.mapping.grid import GridSpec
 class VIGConfig:
     """Ray casting of the information gain."""
 
-    width: int = 640
-    height: int = 480
-    fov_y_deg: float = 58.0
-    near: float = 0.07
-    far: float = 1.2
+    camera: WristCamera = field(default_factory=WristCamera)
+    """The camera whose rays are cast (resolution, field of view, near plane)."""
+    max_range: float = 1.2
+    """Rays end here (m): beyond the back wall from any view of the action space."""
     stride: int = 16
     """Cast a ray through every stride-th pixel in both image directions."""
     front_y: float = 0.70
@@ -43,19 +42,19 @@ def entropy(p: torch.Tensor) -> torch.Tensor:
 
 def _ray_directions(cam_to_world: torch.Tensor, cfg: VIGConfig) -> torch.Tensor:
     """World ray directions [V, R, 3] for SAPIEN camera-link poses [V, 4, 4] (x forward, z up)."""
-    f = cfg.height / 2 / math.tan(math.radians(cfg.fov_y_deg) / 2)
+    cam = cfg.camera
     dev = cam_to_world.device
-    us = torch.arange(cfg.stride / 2, cfg.width, cfg.stride, device=dev) - cfg.width / 2
-    vs = torch.arange(cfg.stride / 2, cfg.height, cfg.stride, device=dev) - cfg.height / 2
+    us = torch.arange(cfg.stride / 2, cam.width, cfg.stride, device=dev) - cam.width / 2
+    vs = torch.arange(cfg.stride / 2, cam.height, cfg.stride, device=dev) - cam.height / 2
     v, u = torch.meshgrid(vs, us, indexing="ij")
     # Camera link: x forward, y left, z up; image u to the right (-y), v down (-z).
-    local = torch.stack([torch.full_like(u, f), -u, -v], dim=-1).reshape(-1, 3)
+    local = torch.stack([torch.full_like(u, cam.fy), -u, -v], dim=-1).reshape(-1, 3)
     local = local / local.norm(dim=-1, keepdim=True)
     return local @ cam_to_world[:, :3, :3].transpose(1, 2)
 
 
 def _samples(grid: GridSpec, cfg: VIGConfig, device) -> torch.Tensor:
-    return torch.arange(cfg.near, cfg.far, grid.voxel_size, device=device)
+    return torch.arange(cfg.camera.near, cfg.max_range, grid.voxel_size, device=device)
 
 
 def visibility(
