@@ -33,6 +33,8 @@ class PushConfig:
     """Height of the tool point above the board (m); the gripper body clears the board."""
     min_length: float = 0.05
     max_length: float = 0.25
+    via_height: float = 0.20
+    """The tool descends to the pre-approach pose from this much higher (m)."""
     approach_offset: float = 0.10
     """The pre-approach pose is this far in front of the shelf's front edge (m)."""
     waypoint_spacing: float = 0.01
@@ -120,8 +122,10 @@ def plan_push(
     static: CollisionWorld,
     cfg: PushConfig,
     shelf: ShelfGeometry,
+    home: torch.Tensor | None = None,
 ) -> PushPlan:
-    """Plan one push: IK along the whole tool path, collision checks, continuity."""
+    """Plan one push: IK along the whole tool path, collision checks, continuity. `home`: a
+    configuration to route the transit through when the direct one collides."""
     start, direction = start.float().cpu(), direction.float().cpu()
     validate_push(start, direction, float(length), cfg, shelf)
     d = direction / direction.norm()
@@ -138,7 +142,12 @@ def plan_push(
     leave = torch.cat(
         [_line(p_end, p_back, cfg.waypoint_spacing), _line(p_back, p_out, cfg.waypoint_spacing)]
     )
-    points = torch.cat([pre[None], enter, stroke, leave])
+    # Outside the shelf the tool first goes to a pose `via_height` above the pre-approach pose
+    # and descends from there: a straight joint line from a camera view down to the board's
+    # height can swing the gripper through the shelf's front edge.
+    via = pre + torch.tensor([0.0, 0.0, cfg.via_height])
+    descent = _line(via, pre, cfg.waypoint_spacing)
+    points = torch.cat([via[None], descent, enter, stroke, leave])
     plan = PushPlan(False, "unreachable", start, end)
 
     # Cheap test first: the gripper's corridor from the front to the start must be free.
@@ -162,9 +171,9 @@ def plan_push(
     if len(candidates) == 0:
         plan.reason = reason
         return plan
-    q_pre = candidates[0]
+    q_via = candidates[0]
     # Follow the tool path, each waypoint seeded by the previous solution (same IK branch).
-    q_in, q = [], q_pre
+    q_in, q = [], q_via
     for pose in poses[1:]:
         sol = kin.ik(pose[None], q[None])
         if not bool(sol.converged.all()):
@@ -175,12 +184,26 @@ def plan_push(
     if not bool(kin.within_limits(q_in).all()):
         plan.reason = "joint_limits"
         return plan
-    inside = torch.cat([q_pre[None], q_in])
-    if float((inside[1:] - inside[:-1]).abs().max()) > 0.25:
+    full = torch.cat([q_via[None], q_in])
+    if float((full[1:] - full[:-1]).abs().max()) > 0.25:
         plan.reason = "discontinuous"
         return plan
-    transit = planner.dense_path(current, q_pre)
+    # full = via, descent (ending at the pre-approach pose), then the in-shelf waypoints.
+    n_out = len(descent)
+    transit = torch.cat([planner.dense_path(current, q_via), full[1 : n_out + 1]])
+    inside = full[n_out:]
     hit, reason = planner.path_collision(transit, world)
+    if hit and home is not None:
+        # From some camera views the straight line clips the shelf: go through home.
+        home = home.to(dev).float()
+        transit = torch.cat(
+            [
+                planner.dense_path(current, home),
+                planner.dense_path(home, q_via),
+                full[1 : n_out + 1],
+            ]
+        )
+        hit, reason = planner.path_collision(transit, world)
     if hit:
         plan.reason = reason
         return plan

@@ -400,6 +400,7 @@ class MEMShelfEnv(BaseEnv):
             self._static_world,
             self.push_config,
             self.task_config.shelf,
+            self.home_qpos()[0],
         )
 
     def execute_push(self, start, direction, length, on_step=None) -> list[PushResult]:

@@ -46,8 +46,8 @@ class RandomPushConfig:
     """Cells whose occupancy in the tool's height band exceeds this are confidently occupied."""
     band: tuple[float, float] = (0.0075, 0.0725)
     """Height band above the board the pusher sweeps (m): the gripper body around the tool point."""
-    clearance: float = 0.03
-    """Start points lie this far (m) from the nearest occupied cell, about."""
+    clearance: float = 0.02
+    """Start points keep half the tool width plus up to this much (m) from occupied cells."""
     jitter_deg: float = 15.0
     min_length: float = 0.05
     max_length: float = 0.25
@@ -78,10 +78,14 @@ def reachable_cells(occupied: torch.Tensor, half_width: int) -> torch.Tensor:
     return torch.cumsum(wide.int(), dim=1) == 0
 
 
-def frontier_cells(occupied: torch.Tensor, radius: int) -> torch.Tensor:
-    """[X, Y] bool: free cells within `radius` cells of an occupied one (Chebyshev ring)."""
-    grown = F.max_pool2d(occupied.float()[None, None], 2 * radius + 1, 1, radius)[0, 0] > 0
-    return grown & ~occupied
+def _grow(mask: torch.Tensor, r: int) -> torch.Tensor:
+    return F.max_pool2d(mask.float()[None, None], 2 * r + 1, 1, r)[0, 0] > 0 if r > 0 else mask
+
+
+def frontier_cells(occupied: torch.Tensor, inner: int, outer: int) -> torch.Tensor:
+    """[X, Y] bool: cells more than `inner` and at most `outer` cells (Chebyshev) from the
+    nearest occupied cell: where the tool can stand just clear of an object."""
+    return _grow(occupied, outer) & ~_grow(occupied, inner)
 
 
 class RandomPushSampler:
@@ -104,13 +108,17 @@ class RandomPushSampler:
             raise ValueError(f"count={count}: must be >= 1")
         cfg, g = self.cfg, self.grid
         occ = occupied_cells(belief, g, cfg, index)
-        radius = max(1, round(cfg.clearance / g.voxel_size))
-        reach = reachable_cells(occ, max(0, round(cfg.tool_width / 2 / g.voxel_size)))
-        starts = torch.nonzero(frontier_cells(occ, radius) & reach).numpy()
+        half = max(0, math.ceil(cfg.tool_width / 2 / g.voxel_size))
+        outer = half + max(1, round(cfg.clearance / g.voxel_size))
+        # Free rows in front of the shelf, so that front objects can be pushed from outside.
+        pad = outer + 1
+        occ = torch.cat([torch.zeros(occ.shape[0], pad, dtype=torch.bool), occ], dim=1)
+        reach = reachable_cells(occ, half)
+        starts = torch.nonzero(frontier_cells(occ, half, outer) & reach).numpy()
         targets = torch.nonzero(occ).numpy()
         if len(starts) == 0 or len(targets) == 0:
             return []
-        to_world = np.array(g.origin[:2]) + 0.5 * g.voxel_size
+        to_world = np.array(g.origin[:2]) + (np.array([0.0, -pad]) + 0.5) * g.voxel_size
         out: list[Push] = []
         for _ in range(cfg.max_tries):
             s = starts[self.rng.randint(len(starts))]

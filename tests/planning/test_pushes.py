@@ -30,8 +30,8 @@ def test_frontier_surrounds_the_occupied_cells():
     b = _belief_with_box()
     occ = occupied_cells(b, GRID, RandomPushSampler(GRID).cfg)
     assert int(occ.sum()) == 60
-    ring = frontier_cells(occ, 3)
-    assert not (ring & occ).any() and ring[38, 17] and not ring[30, 17]
+    ring = frontier_cells(occ, 4, 6)
+    assert not (ring & occ).any() and ring[34, 17] and not ring[37, 17] and not ring[30, 17]
     reach = reachable_cells(occ, 4)
     assert reach[45, 14] and not reach[45, 25]  # in front of the box yes, behind it no
     assert reach[10, 39]  # far to the side, all the way back
@@ -46,10 +46,10 @@ def test_pushes_start_near_the_box_and_point_at_it():
         assert math.hypot(*p.direction) == pytest.approx(1.0)
         to_box = (0.05 - p.start[0], 0.88 - p.start[1])
         assert to_box[0] * p.direction[0] + to_box[1] * p.direction[1] > 0
-        # start within ~4 cm of the box outline
+        # start just clear of the box for the 9 cm wide tool: 4.5-7.5 cm from its outline
         dx = max(0.0 - p.start[0], 0.0, p.start[0] - 0.1)
         dy = max(0.85 - p.start[1], 0.0, p.start[1] - 0.91)
-        assert math.hypot(dx, dy) < 0.045
+        assert 0.04 < max(dx, dy) < 0.08
     again = RandomPushSampler(GRID, seed=1).sample(b, 8)
     assert again == pushes
 
