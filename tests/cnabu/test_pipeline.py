@@ -13,20 +13,16 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
 
+def tiny_config(out, **overrides) -> GenerateConfig:
+    """A small real data-generation job: val seeds, one worker, 160x120 frames."""
+    base = dict(split="val", out=out, workers=1, max_tries=20, camera_width=160, camera_height=120)
+    return GenerateConfig(**{**base, **overrides})
+
+
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
     root = tmp_path_factory.mktemp("cnabu")
-    cfg = GenerateConfig(
-        split="val",
-        scenes=2,
-        out=root / "data",
-        workers=1,
-        views=3,
-        max_tries=20,
-        camera_width=160,
-        camera_height=120,
-        scenes_per_shard=1,
-    )
+    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1)
     manifest = generate(cfg)
     return root, cfg, manifest
 
@@ -113,17 +109,7 @@ def test_checkpoint_and_dataset_errors(tiny_data, tmp_path):
 def test_push_data_train_predict(tmp_path):
     from mem_maniskill.cnabu.inference import load_push_predictor
 
-    cfg = GenerateConfig(
-        split="val",
-        scenes=1,
-        out=tmp_path / "push",
-        workers=1,
-        views=2,
-        max_tries=20,
-        camera_width=160,
-        camera_height=120,
-        pushes=1,
-    )
+    cfg = tiny_config(tmp_path / "push", scenes=1, views=2, pushes=1)
     manifest = generate(cfg)
     rec = SceneDataset(cfg.out).records[0]
     assert manifest["config"]["pushes"] == 1 and rec.push is not None

@@ -75,39 +75,16 @@ def test_bench_vig_matches_its_reference(capsys):
     assert out["ms_per_300_views"] > 0 and out["reference_views_timed"] == 1
 
 
+SMALL = ["--views", "2", "--camera-width", "160", "--camera-height", "120", "--json"]
+
+
 def test_eval_belief_and_push_model_commands(capsys):
-    main(
-        [
-            "eval-belief",
-            "--seeds",
-            "200001-200001",
-            "--views",
-            "2",
-            "--camera-width",
-            "160",
-            "--camera-height",
-            "120",
-            "--json",
-        ]
-    )
+    main(["eval-belief", "--seeds", "200001-200001", *SMALL])
     res = json.loads(capsys.readouterr().out)
     assert set(res) >= {"classical", "cnabu"} and res["grid"] == [80, 40, 26]
     for name in ("classical", "cnabu"):
         assert 0 < res[name]["occ_miou"] <= 1 and res[name]["ms_per_update"] > 0
-    main(
-        [
-            "eval-push-model",
-            "--seeds",
-            "200001",
-            "--views",
-            "2",
-            "--camera-width",
-            "160",
-            "--camera-height",
-            "120",
-            "--json",
-        ]
-    )
+    main(["eval-push-model", "--seeds", "200001", *SMALL])
     res = json.loads(capsys.readouterr().out)
     assert res["pushes"] == 1 and set(res) >= {"push_model", "prior"}
     with pytest.raises(ValueError, match="seeds"):
