@@ -125,6 +125,21 @@ def fit_spheres(points: np.ndarray, cell: float = 0.04) -> tuple[np.ndarray, np.
     return np.array(centers), np.array(radii)
 
 
+@functools.lru_cache(maxsize=1)
+def sphere_model() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Collision spheres of the arm in link frames: centres [S, 3], radii [S], link index [S]
+    into LINKS. Fitted once per process (the same for every end link)."""
+    root = ET.fromstring(ur5_urdf_text())
+    links = {el.get("name"): el for el in root.findall("link")}
+    centers, radii, owner = [], [], []
+    for i, name in enumerate(LINKS):
+        c, r = fit_spheres(_link_points(links[name]))
+        centers.append(c)
+        radii.append(r)
+        owner += [i] * len(r)
+    return np.concatenate(centers), np.concatenate(radii), np.array(owner)
+
+
 class UR5Kinematics:
     """FK, IK and collision spheres of the UR5 + pusher + camera, on one torch device.
 
@@ -145,20 +160,9 @@ class UR5Kinematics:
         if tuple(names) != ARM_JOINTS:
             raise RuntimeError(f"unexpected joint order {names}")
         self.limits = JOINT_LIMITS.to(self.device)
-        root = ET.fromstring(text)
-        links = {el.get("name"): el for el in root.findall("link")}
-        centers, radii, owner = [], [], []
-        for i, name in enumerate(LINKS):
-            c, r = fit_spheres(_link_points(links[name]))
-            centers.append(c)
-            radii.append(r)
-            owner += [i] * len(r)
-        self.sphere_centers = torch.tensor(
-            np.concatenate(centers), dtype=torch.float32, device=self.device
-        )
-        self.sphere_radii = torch.tensor(
-            np.concatenate(radii), dtype=torch.float32, device=self.device
-        )
+        centers, radii, owner = sphere_model()
+        self.sphere_centers = torch.tensor(centers, dtype=torch.float32, device=self.device)
+        self.sphere_radii = torch.tensor(radii, dtype=torch.float32, device=self.device)
         self.sphere_link = torch.tensor(owner, device=self.device)
         self._self_pairs = self._self_collision_pairs()
 

@@ -166,8 +166,9 @@ class MEMShelfEnv(BaseEnv):
                 for i in range(self.num_envs)
             ]
         self.shelf_scene.build_objects(layouts)
-        self._static_world = static_collision_world(cfg.shelf, self.device)
-        self._planner = MotionPlanner(self.device, self.motion_config)
+        if not hasattr(self, "_planner"):  # scene-independent: built once, not per rebuild
+            self._static_world = static_collision_world(cfg.shelf, self.device)
+            self._planner = MotionPlanner(self.device, self.motion_config)
 
     def _given_layouts(self, layout) -> list[list[Placement]]:
         """`reset(options={"layout": ...})`: placements for env 0, or one list per env."""

@@ -79,7 +79,14 @@ def test_push_model_keeps_unchanged_cells_and_outputs_probabilities():
         out, p = model(belief, maps[None])
     assert p.shape == (1, 80, 40) and float(p.min()) >= 0 and float(p.max()) <= 1
     assert float(out.alpha.min()) >= 1 and float(out.lam.min()) >= 1
-    # Where P(changed) is ~0 the prior is kept exactly.
-    still = p[0] < 1e-3
-    if still.any():
-        assert torch.allclose(out.alpha[0][still], belief.alpha[0][still], atol=1e-2)
+    # P(changed) ~ 0 keeps the prior exactly; ~ 1 takes the prediction.
+    head = model.net.head
+    with torch.no_grad():
+        head.weight[-1].zero_()
+        head.bias[-1] = -30.0
+        kept, p0 = model(belief, maps[None])
+        head.bias[-1] = 30.0
+        moved, p1 = model(belief, maps[None])
+    assert float(p0.max()) < 1e-9 and float(p1.min()) > 1 - 1e-9
+    assert torch.allclose(kept.alpha, belief.alpha) and torch.allclose(kept.lam, belief.lam)
+    assert not torch.allclose(moved.alpha, belief.alpha)

@@ -82,19 +82,39 @@ def test_train_resume_load_predict(tiny_data):
     assert belief.semantic_uncertainty().shape == (1, 80, 40)
 
 
-def test_checkpoint_and_dataset_errors(tiny_data, tmp_path):
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tiny_data):
+    root, cfg, _ = tiny_data
+    out = root / "ck"
+    train(
+        TrainConfig(
+            data=cfg.out,
+            val=cfg.out,
+            out=out,
+            epochs=1,
+            batch_size=2,
+            width=8,
+            sequence=2,
+            threads=1,
+        )
+    )
+    return out / "best.pt"
+
+
+def test_checkpoint_and_dataset_errors(tiny_data, tiny_checkpoint, tmp_path):
     root, cfg, _ = tiny_data
     with pytest.raises(FileNotFoundError, match="train-cnabu"):
         load_observation_updater(tmp_path / "missing.pt")
     (tmp_path / "corrupt.pt").write_bytes(b"garbage")
     with pytest.raises(ValueError, match="not a readable CNABU checkpoint"):
         load_observation_updater(tmp_path / "corrupt.pt")
-    if (root / "run" / "best.pt").exists():
-        other = GridSpec.preset("paper", (-0.4, 0.7, 0.0))
-        with pytest.raises(ValueError, match="grid"):
-            load_checkpoint(root / "run" / "best.pt", grid=other)
-        with pytest.raises(ValueError, match="classes"):
-            load_checkpoint(root / "run" / "best.pt", num_classes=7)
+    other = GridSpec.preset("paper", (-0.4, 0.7, 0.0))
+    with pytest.raises(ValueError, match="grid"):
+        load_checkpoint(tiny_checkpoint, grid=other)
+    with pytest.raises(ValueError, match="classes"):
+        load_checkpoint(tiny_checkpoint, num_classes=7)
+    with pytest.raises(ValueError, match="expected 'push'"):
+        load_checkpoint(tiny_checkpoint, kind="push")
     with pytest.raises(FileNotFoundError, match="mem generate"):
         SceneDataset(tmp_path)
     (cfg.out / "shard_00001.h5").rename(tmp_path / "moved.h5")
