@@ -13,7 +13,9 @@ from mem_maniskill.cnabu.generate import GenerateConfig
 from mem_maniskill.cnabu.train import TrainConfig
 from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
+from mem_maniskill.eval.planning_eval import EvalPlanningConfig
 from mem_maniskill.eval.push_eval import EvalPushConfig
+from mem_maniskill.eval.run import RunConfig
 
 
 @dataclass
@@ -28,16 +30,19 @@ class SceneConfig:
 
 @dataclass
 class BenchConfig:
-    """`mem bench fusion|env|vig`: timings compared against a reference in the same run."""
+    """`mem bench fusion|env|vig|plan`: timings compared against a reference in the same run."""
 
-    what: tyro.conf.Positional[Literal["fusion", "env", "vig"]]
+    what: tyro.conf.Positional[Literal["fusion", "env", "vig", "plan"]]
     """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves;
-    vig: batched VIG of the 300 fixed views vs a per-ray reference."""
+    vig: batched VIG of the 300 fixed views vs a per-ray reference; plan: view-selection,
+    push-selection and iteration seconds of every method on one scene."""
     frames: int = 10
     """Frames (fusion) or camera moves (env) to time; vig: reference views = frames // 5."""
     stride: int = 16
     """vig: pixel stride of the cast rays."""
     seed: int = 3
+    budget: int = 8
+    """plan: steps per method."""
     device: str = "cpu"
 
 
@@ -86,7 +91,8 @@ def demo(cfg: DemoConfig) -> None:
 def bench(cfg: BenchConfig) -> None:
     from mem_maniskill.eval import bench as b
 
-    result = {"fusion": b.bench_fusion, "env": b.bench_env, "vig": b.bench_vig}[cfg.what](cfg)
+    jobs = {"fusion": b.bench_fusion, "env": b.bench_env, "vig": b.bench_vig, "plan": b.bench_plan}
+    result = jobs[cfg.what](cfg)
     print(json.dumps(result, indent=1))
 
 
@@ -141,6 +147,20 @@ def eval_push_model(cfg: EvalPushConfig) -> None:
             )
 
 
+def run(cfg: RunConfig) -> None:
+    from mem_maniskill.eval.run import run as run_episode
+
+    log = run_episode(cfg)
+    print(json.dumps({"out": str(cfg.out), **log.summary}))
+
+
+def eval_planning(cfg: EvalPlanningConfig) -> None:
+    from mem_maniskill.eval.planning_eval import evaluate
+
+    evaluate(cfg)
+    print((cfg.out / "results.md").read_text())
+
+
 COMMANDS = {
     "scene": (SceneConfig, scene),
     "demo": (DemoConfig, demo),
@@ -148,6 +168,8 @@ COMMANDS = {
     "train-cnabu": (TrainConfig, train_cnabu),
     "eval-belief": (EvalBeliefConfig, eval_belief),
     "eval-push-model": (EvalPushConfig, eval_push_model),
+    "run": (RunConfig, run),
+    "eval-planning": (EvalPlanningConfig, eval_planning),
     "bench": (BenchConfig, bench),
 }
 
@@ -155,7 +177,7 @@ COMMANDS = {
 def main(args: list[str] | None = None) -> None:
     """Parse `args` (default: sys.argv) into one job's config and run it."""
     cfg = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=args)
-    for config_type, run in COMMANDS.values():
+    for config_type, job in COMMANDS.values():
         if isinstance(cfg, config_type):
-            run(cfg)
+            job(cfg)
             return

@@ -71,14 +71,20 @@ class PushPlan:
     """Index range of `inside` that is the push stroke."""
 
     def swept(self, cfg: PushConfig, shelf: ShelfGeometry) -> dict:
-        """Swept volume of the gripper body along the stroke: start, end, width, z range."""
-        z = shelf.board_z + cfg.tool_height
-        return {
-            "start": self.start.tolist(),
-            "end": self.end.tolist(),
-            "width": cfg.tool_width,
-            "z": [z - cfg.tool_half_height, z + cfg.tool_half_height],
-        }
+        """Swept volume of the gripper body along the stroke (see `swept_volume`)."""
+        return swept_volume(self.start.tolist(), self.end.tolist(), cfg, shelf)
+
+
+def swept_volume(start, end, cfg: PushConfig, shelf: ShelfGeometry) -> dict:
+    """Swept volume of the gripper body along a stroke start -> end (x, y): start, end, width
+    and z range; the push CNABU's input (`PushPredictor.predict`)."""
+    z = shelf.board_z + cfg.tool_height
+    return {
+        "start": [float(v) for v in start],
+        "end": [float(v) for v in end],
+        "width": cfg.tool_width,
+        "z": [z - cfg.tool_half_height, z + cfg.tool_half_height],
+    }
 
 
 def validate_push(

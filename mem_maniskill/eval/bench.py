@@ -157,7 +157,7 @@ def bench_vig(cfg) -> dict:
     shelf = ShelfTaskConfig.default().shelf
     pos, tgt = fixed_views(shelf)
     poses = look_at_pose(pos, tgt).to(cfg.device)
-    vcfg = VIGConfig(stride=cfg.stride, front_y=shelf.front_y)
+    vcfg = VIGConfig(stride=cfg.stride)
     p = belief.occupancy_prob().to(cfg.device)
     vig(p, poses[:2], grid, vcfg)  # warm-up
     start = time.perf_counter()
@@ -179,3 +179,28 @@ def bench_vig(cfg) -> dict:
         "max_abs_diff_vs_reference": round(float((gains[0, :n_ref].cpu() - ref).abs().max()), 6),
         "best_view": int(gains[0].argmax()),
     }
+
+
+def bench_plan(cfg) -> dict:
+    """Mean view-selection, push-selection and iteration seconds of every mapping method on
+    scene `cfg.seed` over `cfg.budget` steps; ratios against POMDP-CNABU-Push (the paper's
+    reference pipeline) in the same run."""
+    from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
+
+    ep = EpisodeConfig(device=cfg.device)
+    env = make_shelf_env(camera_width=ep.camera_width, camera_height=ep.camera_height)
+    out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}
+    for name in METHODS:
+        s = run_episode(cfg.seed, name, cfg.budget, ep, env).summary
+        out[name] = {
+            k: None if s[k] is None else round(s[k], 4)
+            for k in ("view_selection_s", "push_selection_s", "iteration_s")
+        } | {"steps": s["steps"], "num_pushes": s["num_pushes"]}
+    env.close()
+    ref = out["pomdp-cnabu-push"]
+    for name in METHODS:
+        out[name]["ratio_vs_pomdp_cnabu_push"] = {
+            k: round(out[name][k] / ref[k], 3) if out[name][k] and ref[k] else None
+            for k in ("view_selection_s", "push_selection_s", "iteration_s")
+        }
+    return out

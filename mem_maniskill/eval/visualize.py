@@ -56,3 +56,75 @@ def side_by_side(images: list[np.ndarray], height: int = 480) -> np.ndarray:
     if row.shape[1] % 2:
         row = row[:, :-1]
     return np.ascontiguousarray(row)
+
+
+def push_overlay(
+    belief: Belief,
+    grid,
+    candidates: list,
+    chosen=None,
+    stages=None,
+    height: int = 320,
+    front_cells: int = 12,
+) -> np.ndarray:
+    """Top-down belief with the push sampler's work drawn on it, [height', W, 3] uint8.
+
+    Red dots: target locations; yellow: the best visibility corridor of each target; blue:
+    the pushing sectors tried (from the occluder's centroid); grey: push candidates; green:
+    the chosen push. `front_cells` rows of the area in front of the shelf are added at the
+    bottom, where pushes into front objects start.
+    """
+    from PIL import Image, ImageDraw
+
+    img = belief_image(belief)
+    ny = img.shape[0]
+    pad = np.full((front_cells, img.shape[1], 3), 235, np.uint8)
+    img = np.concatenate([img, pad], axis=0)
+    f = height / img.shape[0]
+    canvas = Image.fromarray(upscale(img, height))
+    draw = ImageDraw.Draw(canvas)
+
+    def cell(x: float, y: float) -> tuple[float, float]:
+        return ((x + 0.5) * f, (ny - y - 0.5) * f)
+
+    def world(p) -> tuple[float, float]:
+        return cell(
+            (p[0] - grid.origin[0]) / grid.voxel_size - 0.5,
+            (p[1] - grid.origin[1]) / grid.voxel_size - 0.5,
+        )
+
+    def arrow(push, color, width) -> None:
+        a, b = world(push.start), world(push.end)
+        draw.line([a, b], fill=color, width=width)
+        draw.ellipse(
+            [b[0] - 2 * width, b[1] - 2 * width, b[0] + 2 * width, b[1] + 2 * width],
+            outline=color,
+            width=width,
+        )
+
+    if stages is not None:
+        for c in stages.best_corridors:
+            t = cell(*c.target)
+            draw.polygon(
+                [t, cell(c.columns[0] - 0.5, -0.5), cell(c.columns[1] + 0.5, -0.5)],
+                outline=(230, 190, 0),
+                width=2,
+            )
+        if stages.instances is not None:
+            for s in stages.sectors:
+                cx, cy = np.argwhere(stages.instances == s.instance).mean(axis=0)
+                r = s.reach / grid.voxel_size + 4
+                for a in s.angles:
+                    draw.line(
+                        [cell(cx, cy), cell(cx + r * np.cos(a), cy + r * np.sin(a))],
+                        fill=(40, 90, 230),
+                        width=2,
+                    )
+        for tx, ty in stages.targets:
+            x, y = cell(tx, ty)
+            draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(220, 30, 30))
+    for p in candidates:
+        arrow(p, (120, 120, 120), 1)
+    if chosen is not None:
+        arrow(chosen, (20, 170, 40), 3)
+    return np.asarray(canvas)

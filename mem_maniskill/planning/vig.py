@@ -1,11 +1,13 @@
 """Volumetric information gain (VIG) of candidate camera views, batched in torch.
 
-For each view, rays are cast through every `stride`-th pixel of the wrist camera and
-sampled once per voxel length. A sample's visibility is the product of (1 - p_occ) of the
-samples before it on its ray; outside the grid, the shelf's boards and walls are opaque and
-the air in front of the shelf is free. A voxel's visibility is the best over the view's rays,
-and the gain is the sum over voxels of occupancy entropy times visibility (paper Sec. III-D,
-after Marques et al.). `vig_reference` is a per-ray loop with the same definition.
+For each view, rays are cast through every `stride`-th pixel of the wrist camera, clipped to
+the grid's box and sampled once per voxel length. A sample's visibility is the product of
+(1 - p_occ) of the samples before it on its ray. The grid is the shelf's interior: its y-min
+face is the open front (the air before it is free); a ray entering through any other face
+comes through a board or wall and sees nothing. A voxel's visibility is the best over the
+view's rays, and the gain is the sum over voxels of occupancy entropy times visibility
+(paper Sec. III-D, after Marques et al.). `vig_reference` is a per-ray loop with the same
+definition.
 """
 
 from __future__ import annotations
@@ -28,9 +30,6 @@ class VIGConfig:
     """Rays end here (m): beyond the back wall from any view of the action space."""
     stride: int = 16
     """Cast a ray through every stride-th pixel in both image directions."""
-    front_y: float = 0.70
-    """Rays are free before this plane (the shelf's open front) and opaque outside the grid
-    behind it (boards, walls)."""
     chunk: int = 16
     """Views processed at once (memory)."""
 
@@ -53,31 +52,60 @@ def _ray_directions(cam_to_world: torch.Tensor, cfg: VIGConfig) -> torch.Tensor:
     return local @ cam_to_world[:, :3, :3].transpose(1, 2)
 
 
-def _samples(grid: GridSpec, cfg: VIGConfig, device) -> torch.Tensor:
-    return torch.arange(cfg.camera.near, cfg.max_range, grid.voxel_size, device=device)
+def _clip_to_grid(
+    origin: torch.Tensor, dirs: torch.Tensor, grid: GridSpec, cfg: VIGConfig
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(t_in, t_out, through_front) per ray: where it enters and leaves the grid's box, and
+    whether it enters through the open front face (y min). Rays entering through any other
+    face come through a board or wall and see nothing; a ray leaves a box once."""
+    lo = torch.as_tensor(grid.origin, dtype=dirs.dtype, device=dirs.device)
+    hi = lo + torch.as_tensor(grid.extent, dtype=dirs.dtype, device=dirs.device)
+    inv = 1.0 / torch.where(dirs.abs() < 1e-12, torch.full_like(dirs, 1e-12), dirs)
+    ta = (lo - origin[..., None, :]) * inv
+    tb = (hi - origin[..., None, :]) * inv
+    t_near, t_far = torch.minimum(ta, tb), torch.maximum(ta, tb)
+    t_in = t_near.amax(dim=-1).clamp(min=cfg.camera.near)
+    t_out = t_far.amin(dim=-1).clamp(max=cfg.max_range)
+    front = (t_near[..., 1] >= t_near[..., 0]) & (t_near[..., 1] >= t_near[..., 2])
+    return t_in, t_out, front & (dirs[..., 1] > 0) & (t_out > t_in)
 
 
 def visibility(
     p_occ: torch.Tensor, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig
 ) -> torch.Tensor:
-    """Per-voxel visibility [V, X, Y, Z] from each view for one occupancy map [X, Y, Z]."""
+    """Per-voxel visibility [V, X, Y, Z] from each view for one occupancy map [X, Y, Z].
+
+    Rays are clipped to the grid's box and sampled every voxel length from the entry point
+    (the air in front of the shelf is free), so no sample is spent outside the map.
+    """
     dev = p_occ.device
     n = grid.num_voxels
     flat = p_occ.reshape(-1)
-    t = _samples(grid, cfg, dev)
+    step = grid.voxel_size
+    origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
+    upper = torch.as_tensor(grid.shape, dtype=torch.float32, device=dev) - 0.5
     out = []
     for c in range(0, cam_to_world.shape[0], cfg.chunk):
         pose = cam_to_world[c : c + cfg.chunk].to(dev).float()
         dirs = _ray_directions(pose, cfg)  # [v, R, 3]
-        pts = pose[:, None, None, :3, 3] + dirs[:, :, None, :] * t[None, None, :, None]
-        idx, inside = grid.world_to_index(pts)
-        lin = (idx[..., 0] * grid.shape[1] + idx[..., 1]) * grid.shape[2] + idx[..., 2]
-        p = torch.where(inside, flat[lin.clamp(0, n - 1)], (pts[..., 1] >= cfg.front_y).float())
+        t_in, t_out, ok = _clip_to_grid(pose[:, :3, 3], dirs, grid, cfg)
+        span = torch.where(ok, t_out - t_in, torch.zeros_like(t_in))
+        k = torch.arange(max(1, int(torch.ceil(span.max() / step))), device=dev)
+        t = t_in[..., None] + (k + 0.5) * step  # [v, R, K]
+        valid = ok[..., None] & ((k + 0.5) * step <= span[..., None])
+        # Sample points in voxel units; floor of the clamped coordinates, combined in float
+        # (exact below 2^24 voxels) and converted to an index once.
+        q = (pose[:, None, None, :3, 3] - origin) / step + dirs[:, :, None, :] * (
+            t[..., None] / step
+        )
+        q = torch.floor(torch.minimum(q.clamp_(min=0), upper))
+        lin = ((q[..., 0] * grid.shape[1] + q[..., 1]) * grid.shape[2] + q[..., 2]).long()
+        p = torch.where(valid, flat[lin], torch.zeros((), device=dev))
         trans = torch.cumprod(1 - p, dim=-1)
         vis = torch.cat([torch.ones_like(trans[..., :1]), trans[..., :-1]], dim=-1)
         v = pose.shape[0]
         best = torch.zeros(v, n, device=dev)
-        sel = inside.reshape(v, -1)
+        sel = valid.reshape(v, -1)
         rows = torch.arange(v, device=dev)[:, None].expand_as(sel)
         best.view(-1).scatter_reduce_(
             0, (rows * n + lin.reshape(v, -1))[sel], vis.reshape(v, -1)[sel], reduce="amax"
@@ -118,22 +146,22 @@ def vig_reference(
 ) -> torch.Tensor:
     """The same gain [V] for one map [X, Y, Z], one ray and one sample at a time (slow)."""
     h = entropy(p_occ)
-    t = _samples(grid, cfg, "cpu").tolist()
+    step = grid.voxel_size
     gains = []
-    for pose in cam_to_world:
+    for pose in cam_to_world.float():
         best: dict[tuple[int, int, int], float] = {}
-        for d in _ray_directions(pose[None].float(), cfg)[0]:
-            seen = 1.0
-            for s in t:
-                point = pose[:3, 3] + d * s
-                idx, inside = grid.world_to_index(point[None])
-                if bool(inside[0]):
-                    key = tuple(idx[0].tolist())
-                    best[key] = max(best.get(key, 0.0), seen)
-                    seen *= 1 - float(p_occ[key])
-                elif float(point[1]) >= cfg.front_y:
-                    seen = 0.0
-                if seen < 1e-12:
-                    break
+        dirs = _ray_directions(pose[None], cfg)[0]
+        t_in, t_out, ok = _clip_to_grid(pose[None, :3, 3], dirs[None], grid, cfg)
+        for d, a, b, enter in zip(dirs, t_in[0].tolist(), t_out[0].tolist(), ok[0].tolist()):
+            if not enter:
+                continue  # through a board or a wall
+            seen, t = 1.0, a + step / 2
+            while t - a <= b - a and seen > 1e-12:
+                point = pose[:3, 3] + d * t
+                idx, _ = grid.world_to_index(point[None])
+                key = tuple(min(max(int(i), 0), n - 1) for i, n in zip(idx[0], grid.shape))
+                best[key] = max(best.get(key, 0.0), seen)
+                seen *= 1 - float(p_occ[key])
+                t += step
         gains.append(sum(v * float(h[k]) for k, v in best.items()))
     return torch.tensor(gains)

@@ -1,0 +1,140 @@
+"""`mem run`: one mapping episode of one method on one scene, written to a folder.
+
+DIR/steps.jsonl gets one line per step as the episode goes (flushed, so a crashed run keeps
+what it did); DIR/summary.json is written atomically at the end; DIR/rollout.mp4 shows the
+scene, the wrist camera and the top-down belief, with the push sampler's targets, corridors,
+candidates and the chosen push drawn on it for push steps.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import imageio.v2 as imageio
+import numpy as np
+from tqdm import tqdm
+
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.eval.visualize import label_image, push_overlay, side_by_side, upscale
+from mem_maniskill.planning.loop import (
+    EpisodeConfig,
+    EpisodeLog,
+    StepContext,
+    get_method,
+    run_episode,
+)
+
+
+@dataclass
+class RunConfig:
+    """`mem run`: map one scene with one method."""
+
+    method: str = "pomdp-cnabu-informed"
+    """One of: random-view, pomdp-cnabu-view, pomdp-cnabu-push, pomdp-cnabu-push-tof,
+    pomdp-cnabu-informed, pomdp-cnabu-informed-uo."""
+    seed: int = 200000
+    """Scene seed (test split: 200000-200999)."""
+    budget: int = 40
+    """Action budget (views + pushes)."""
+    out: Path = Path("runs/episode")
+    video: bool = True
+    """Write rollout.mp4 (renders during motions: slower)."""
+    frame_every: int = 4
+    """Video: keep every n-th frame during arm motions."""
+    episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+
+def write_json_atomic(path: Path, data) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+class _Recorder:
+    """steps.jsonl lines and video frames of an episode."""
+
+    def __init__(self, env, out: Path, cfg: RunConfig, budget: int):
+        self.u = env.unwrapped
+        self.cfg = cfg
+        self.lines = (out / "steps.jsonl").open("w")
+        self.frames: list[np.ndarray] = []
+        self.map = None
+        self.calls = 0
+        self.bar = tqdm(total=budget, desc=f"{cfg.method} seed {cfg.seed}", unit="step")
+
+    def frame(self, map_img: np.ndarray | None = None) -> None:
+        cam = self.u.camera_frame(self.u.get_obs())["rgb"][0].cpu().numpy()
+        parts = [self.u.render()[0].cpu().numpy(), cam]
+        if map_img is not None:
+            self.map = map_img
+        if self.map is not None:
+            parts.append(self.map)
+        self.frames.append(side_by_side(parts, height=360))
+
+    def on_waypoint(self, _k: int) -> None:
+        self.calls += 1
+        if self.cfg.video and self.calls % self.cfg.frame_every == 0:
+            self.frame()
+
+    def on_step(self, ctx: StepContext) -> None:
+        self.lines.write(json.dumps(ctx.step) + "\n")
+        self.lines.flush()
+        self.bar.update(1)
+        self.bar.set_postfix(kind=ctx.step["kind"], sem=ctx.step["sem_miou"])
+        if not self.cfg.video:
+            return
+        overlay = push_overlay(ctx.belief, ctx.grid, ctx.candidates, ctx.chosen, ctx.stages, 360)
+        gt = upscale(label_image(ctx.gt_semantics), overlay.shape[0] * 40 // 52)
+        gt = np.concatenate(
+            [gt, np.full((overlay.shape[0] - gt.shape[0], gt.shape[1], 3), 235, np.uint8)]
+        )
+        self.frame(np.concatenate([overlay, gt], axis=1))
+        self.frames += [self.frames[-1]] * 3  # hold the step's result a little
+
+    def close(self, out: Path) -> None:
+        self.lines.close()
+        self.bar.close()
+        if self.cfg.video and self.frames:
+            # Frames before the first map have no map panel: pad all to one size.
+            h = max(f.shape[0] for f in self.frames)
+            w = max(f.shape[1] for f in self.frames)
+            frames = [
+                np.pad(f, ((0, h - f.shape[0]), (0, w - f.shape[1]), (0, 0))) for f in self.frames
+            ]
+            imageio.mimsave(out / "rollout.mp4", frames, fps=10, macro_block_size=1)
+
+
+def run(cfg: RunConfig) -> EpisodeLog:
+    """Run the episode and write steps.jsonl, summary.json and rollout.mp4 under cfg.out."""
+    method = get_method(cfg.method)
+    if cfg.budget < 1:
+        raise ValueError(f"budget={cfg.budget}: must be >= 1")
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ep = cfg.episode
+    env = make_shelf_env(
+        camera_width=ep.camera_width, camera_height=ep.camera_height, render_mode="rgb_array"
+    )
+    rec = _Recorder(env, out, cfg, cfg.budget)
+    try:
+        log = run_episode(
+            cfg.seed,
+            method,
+            cfg.budget,
+            ep,
+            env,
+            rec.on_step,
+            rec.on_waypoint if cfg.video else None,
+        )
+    finally:
+        rec.close(out)
+        env.close()
+    write_json_atomic(out / "summary.json", {**log.summary, "config": _jsonable(cfg)})
+    return log
+
+
+def _jsonable(cfg: RunConfig) -> dict:
+    return json.loads(json.dumps(asdict(cfg), default=str))

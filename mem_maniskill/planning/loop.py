@@ -1,0 +1,373 @@
+"""The mapping loop: `run_episode(seed, method, budget)` on MEM-Shelf-v1 with the CNABU belief.
+
+Each step proposes a view (the method's view proposer; the first reachable candidate), and
+for pushing methods samples feasible pushes, predicts their outcome with the manipulation
+CNABU and lets the action selector choose. A view is executed, rendered, fused and applied
+with the observation CNABU; a push is executed physically and its predicted belief becomes
+the map. Ground truth is recomputed after every push. The episode ends at the budget, when
+the map is 99 % certain, when nothing is feasible, or (ToF methods) at the first fall.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+
+from mem_maniskill.cnabu.inference import (
+    PushPredictor,
+    load_observation_updater,
+    load_push_predictor,
+)
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.metrics import map_metrics
+from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
+from mem_maniskill.planning.proposers import POMDPViews, RandomViews, ViewCandidate
+from mem_maniskill.planning.pushes import Push, RandomPushConfig, RandomPushSampler
+from mem_maniskill.planning.selector import ActionSelector, PushOption, SelectorConfig
+from mem_maniskill.planning.vig import VIGConfig
+
+_PRIOR_VAR = 1.0 / 12.0
+
+
+@dataclass(frozen=True)
+class Method:
+    """A mapping method: how views are proposed and pushes sampled."""
+
+    name: str
+    views: Literal["random", "pomdp"]
+    pushes: Literal["none", "random", "informed"] = "none"
+    variant: Literal["us|uo", "uo|uo"] = "us|uo"
+    """Informed sampling: uncertainty of the distance map | of the pushing corridor."""
+    stop_on_fall: bool = False
+    """Terminate at the first push that makes an object fall or tip (ToF)."""
+
+
+METHODS: dict[str, Method] = {
+    m.name: m
+    for m in (
+        Method("random-view", "random"),
+        Method("pomdp-cnabu-view", "pomdp"),
+        Method("pomdp-cnabu-push", "pomdp", "random"),
+        Method("pomdp-cnabu-push-tof", "pomdp", "random", stop_on_fall=True),
+        Method("pomdp-cnabu-informed", "pomdp", "informed", "us|uo"),
+        Method("pomdp-cnabu-informed-uo", "pomdp", "informed", "uo|uo"),
+    )
+}
+
+
+def get_method(name: str | Method) -> Method:
+    """A registered method by name (or the Method itself)."""
+    if isinstance(name, Method):
+        return name
+    if name not in METHODS:
+        raise ValueError(f"method={name!r}: allowed {', '.join(METHODS)}")
+    return METHODS[name]
+
+
+def _view_vig() -> VIGConfig:
+    return VIGConfig(camera=WristCamera(width=320, height=240), stride=8)
+
+
+@dataclass
+class EpisodeConfig:
+    """Everything of an episode except the scene seed, the method and the budget."""
+
+    camera_width: int = 320
+    camera_height: int = 240
+    obs_weights: Path | None = None
+    """Observation CNABU (default: the shipped assets/weights/cnabu_obs.pt)."""
+    push_weights: Path | None = None
+    """Manipulation CNABU (default: the shipped assets/weights/cnabu_push.pt)."""
+    view_vig: VIGConfig = field(default_factory=_view_vig)
+    """Ray casting of the POMDP view ranking."""
+    lookahead: bool = True
+    """Two-step look-ahead of the POMDP view ranking."""
+    selector: SelectorConfig = field(default_factory=SelectorConfig)
+    random_push: RandomPushConfig = field(default_factory=RandomPushConfig)
+    informed: InformedPushConfig = field(default_factory=InformedPushConfig)
+    completion: float = 0.99
+    """Stop when this fraction of the map's voxels is certain (u_o below 0.1 of the prior)."""
+    certain_threshold: float = 0.1
+    view_tries: int = 40
+    """View candidates tried per step before giving up on a view."""
+    device: str = "cpu"
+
+    def validate(self) -> None:
+        if not 0 < self.completion <= 1:
+            raise ValueError(f"completion={self.completion}: allowed (0, 1]")
+        if self.view_tries < 1:
+            raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
+        self.selector.validate()
+        self.informed.validate()
+
+
+@dataclass
+class EpisodeLog:
+    """Per-step records (as written to steps.jsonl) and the episode summary."""
+
+    seed: int
+    method: str
+    steps: list[dict] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+
+
+@dataclass
+class StepContext:
+    """What a step did, for recorders (video frames, plots)."""
+
+    step: dict
+    belief: Belief
+    grid: GridSpec
+    gt_semantics: torch.Tensor
+    candidates: list[Push]
+    chosen: Push | None
+    stages: object | None
+    """The informed sampler's `InformedStages` of this step (None otherwise)."""
+
+
+def map_certainty(belief: Belief, threshold: float = 0.1, index: int = 0) -> float:
+    """Fraction of voxels whose occupancy uncertainty is below `threshold` of the prior's."""
+    u = belief.occupancy_uncertainty()[index] / _PRIOR_VAR
+    return float((u < threshold).float().mean())
+
+
+def _round(v: torch.Tensor | list | tuple, n: int = 4) -> list[float]:
+    return [round(float(x), n) for x in v]
+
+
+class _Episode:
+    """State of one episode; `run` steps it to the end."""
+
+    def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
+        self.u = env.unwrapped
+        self.method, self.cfg, self.seed = method, cfg, seed
+        self.updater = load_observation_updater(cfg.obs_weights, cfg.device)
+        self.grid = self.updater.grid
+        shelf = self.u.task_config.shelf
+        self.fusion = FusionConfig(
+            near=self.u.task_config.camera.near, far=self.u.task_config.camera.far
+        )
+        if method.views == "random":
+            self.views = RandomViews(shelf, seed)
+        else:
+            self.views = POMDPViews(shelf, self.grid, cfg.view_vig, cfg.lookahead)
+        predictor: PushPredictor | None = None
+        self.sampler: RandomPushSampler | InformedPushSampler | None = None
+        if method.pushes != "none":
+            predictor = load_push_predictor(cfg.push_weights, cfg.device)
+            if predictor.grid.shape != self.grid.shape:
+                raise ValueError(
+                    f"push model grid {predictor.grid.shape} != observation model grid "
+                    f"{self.grid.shape}"
+                )
+            if method.pushes == "random":
+                self.sampler = RandomPushSampler(self.grid, cfg.random_push, seed)
+            else:
+                informed = InformedPushConfig(**{**asdict(cfg.informed), "variant": method.variant})
+                self.sampler = InformedPushSampler(self.grid, informed)
+        self.selector = ActionSelector(
+            shelf, self.grid, predictor, self.u.push_config, cfg.selector
+        )
+        self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
+        self.visited: set[int] = set()
+        self.displacement = 0.0
+        self.num_pushes = 0
+
+    def ground_truth(self):
+        return ground_truth(Primitives(**self.u.object_primitives()), self.grid)
+
+    def pick_view(self) -> tuple[ViewCandidate | None, int]:
+        tries = 0
+        for cand in self.views.candidates(self.belief, self.visited):
+            tries += 1
+            if self.u.plan_camera_move(cand.position, cand.target).feasible:
+                return cand, tries
+            if tries >= self.cfg.view_tries:
+                break
+        return None, tries
+
+    def sample_pushes(self) -> list[Push]:
+        def feasible(p: Push) -> bool:
+            try:
+                return self.u.plan_push(p.start, p.direction, p.length).feasible
+            except ValueError:
+                return False
+
+        return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
+
+    def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
+        self.u.move_camera(view.position[None], view.target[None], on_waypoint=on_waypoint)
+        frame = self.u.camera_frame(self.u.get_obs())
+        evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
+        self.belief = self.updater.update(self.belief, evidence)
+        if view.index is not None:
+            self.visited.add(view.index)
+
+    def execute_push(self, option: PushOption, on_waypoint) -> dict:
+        p = option.push
+        res = self.u.execute_push(p.start, p.direction, p.length, on_step=on_waypoint)[0]
+        self.belief = option.belief
+        self.visited.clear()  # the scene changed: every view is informative again
+        moved = float(res.displacement.sum())
+        self.displacement += moved
+        self.num_pushes += 1
+        return {
+            "executed": res.executed,
+            "moved_m": round(moved, 4),
+            "fell": res.fell,
+            "tipped": res.tipped,
+            "reason": res.reason,
+        }
+
+
+def run_episode(
+    seed: int,
+    method: str | Method,
+    budget: int = 40,
+    config: EpisodeConfig | None = None,
+    env=None,
+    on_step: Callable[[StepContext], None] | None = None,
+    on_waypoint: Callable[[int], None] | None = None,
+) -> EpisodeLog:
+    """Map scene `seed` with `method` for at most `budget` actions.
+
+    `env`: a MEM-Shelf-v1 env to reuse (made at the config's camera size otherwise).
+    `on_step(ctx)` is called after every step (e.g. to write steps.jsonl and video frames);
+    `on_waypoint(k)` during arm motions.
+    """
+    m = get_method(method)
+    cfg = config or EpisodeConfig()
+    cfg.validate()
+    if budget < 1:
+        raise ValueError(f"budget={budget}: must be >= 1")
+    own_env = env is None
+    if own_env:
+        env = make_shelf_env(
+            camera_width=cfg.camera_width, camera_height=cfg.camera_height, render_mode="rgb_array"
+        )
+    try:
+        env.reset(seed=seed)
+        ep = _Episode(env, m, cfg, seed)
+        log = EpisodeLog(seed, m.name)
+        gt = ep.ground_truth()
+        reason = "budget"
+        for k in range(budget):
+            t0 = time.perf_counter()
+            view, tries = ep.pick_view()
+            t_view = time.perf_counter() - t0
+            vig_nbv = ep.selector.view_gain(ep.belief, view.position, view.target) if view else 0.0
+            certainty = map_certainty(ep.belief, cfg.certain_threshold)
+            pushes, options, chosen, t_push = [], [], None, None
+            if ep.sampler is not None and certainty < cfg.completion:
+                t1 = time.perf_counter()
+                pushes = ep.sample_pushes()
+                options = ep.selector.evaluate_pushes(ep.belief, pushes)
+                chosen = ep.selector.choose(vig_nbv, options)
+                if view is None and options:
+                    chosen = max(options, key=lambda o: o.vig_push)
+                t_push = time.perf_counter() - t1
+            if view is None and chosen is None:
+                reason = "no_feasible_action"
+                break
+            rec: dict = {"step": k + 1}
+            if chosen is None:
+                ep.execute_view(view, on_waypoint)
+                rec.update(
+                    kind="view",
+                    position=_round(view.position),
+                    target=_round(view.target),
+                    view_index=view.index,
+                    view_tries=tries,
+                )
+                events = {}
+            else:
+                events = ep.execute_push(chosen, on_waypoint)
+                p = chosen.push
+                rec.update(
+                    kind="push",
+                    push={
+                        "start": _round(p.start),
+                        "direction": _round(p.direction),
+                        "length": round(p.length, 4),
+                    },
+                )
+                gt = ep.ground_truth()
+            metrics = map_metrics(ep.belief.to("cpu"), gt)
+            rec.update(
+                vig_nbv=round(vig_nbv, 3),
+                vig_push=[round(o.vig_push, 3) for o in options],
+                push_candidates=len(pushes),
+                **{key: round(v, 5) for key, v in metrics.items()},
+                certainty=round(map_certainty(ep.belief, cfg.certain_threshold), 5),
+                displacement_m=round(ep.displacement, 4),
+                events=events,
+                view_selection_s=round(t_view, 4),
+                push_selection_s=None if t_push is None else round(t_push, 4),
+                iteration_s=round(time.perf_counter() - t0, 4),
+            )
+            log.steps.append(rec)
+            if on_step is not None:
+                stages = getattr(ep.sampler, "stages", None) if pushes else None
+                on_step(
+                    StepContext(
+                        rec,
+                        ep.belief,
+                        ep.grid,
+                        gt.semantics,
+                        pushes,
+                        chosen.push if chosen else None,
+                        stages,
+                    )
+                )
+            if m.stop_on_fall and events and (events["fell"] or events["tipped"]):
+                reason = "fell"
+                break
+            if rec["certainty"] >= cfg.completion:
+                reason = "certainty"
+                break
+        log.summary = summarize(log, reason)
+        return log
+    finally:
+        if own_env:
+            env.close()
+
+
+def summarize(log: EpisodeLog, reason: str) -> dict:
+    """The episode's summary.json: final map quality, pushing cost, mean timings."""
+    steps = log.steps
+    last = steps[-1] if steps else {}
+    push_times = [s["push_selection_s"] for s in steps if s["push_selection_s"] is not None]
+    pushes = [s for s in steps if s["kind"] == "push"]
+    return {
+        "method": log.method,
+        "seed": log.seed,
+        "steps": len(steps),
+        "terminated": reason,
+        "final_occ_miou": last.get("occ_miou"),
+        "final_sem_miou": last.get("sem_miou"),
+        "final_occ_ece": last.get("occ_ece"),
+        "final_sem_ece": last.get("sem_ece"),
+        "displacement_m": last.get("displacement_m", 0.0),
+        "num_pushes": len(pushes),
+        "collision": any(
+            bool(s["events"].get("fell") or s["events"].get("tipped")) for s in pushes
+        ),
+        "view_selection_s": float(np.mean([s["view_selection_s"] for s in steps]))
+        if steps
+        else None,
+        "push_selection_s": float(np.mean(push_times)) if push_times else None,
+        "iteration_s": float(np.mean([s["iteration_s"] for s in steps])) if steps else None,
+    }

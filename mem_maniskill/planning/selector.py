@@ -1,0 +1,104 @@
+"""Push gain and the view-or-push decision (paper Sec. III-D).
+
+Each push candidate is simulated by the manipulation CNABU (predicted post-push belief); its
+gain VIG_push is the best fixed-set view's VIG on that belief. The view proposed for the
+current belief has VIG_nbv. The selector executes the view when VIG_nbv * Delta_view >
+VIG_push for every push, else the best push (whose predicted belief becomes the map). Both
+gains are computed with the same ray-casting config, so they are comparable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+
+from mem_maniskill.cnabu.inference import PushPredictor
+from mem_maniskill.envs.config import ShelfGeometry, WristCamera
+from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.envs.pushing import PushConfig, swept_volume
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.pushes import Push
+from mem_maniskill.planning.views import fixed_views
+from mem_maniskill.planning.vig import VIGConfig, vig
+
+
+def _selector_vig() -> VIGConfig:
+    return VIGConfig(camera=WristCamera(width=320, height=240), stride=16)
+
+
+@dataclass
+class SelectorConfig:
+    """Action selection between the next-best view and push candidates."""
+
+    delta_view: float = 2.0
+    """Delta_view: the view wins unless a push promises more than this times its gain."""
+    vig: VIGConfig = field(default_factory=_selector_vig)
+    """Ray casting of VIG_nbv and VIG_push (coarser than view ranking: one pass per push)."""
+    push_candidates: int = 3
+    """Feasible push candidates evaluated per step."""
+
+    def validate(self) -> None:
+        if self.delta_view <= 0:
+            raise ValueError(f"delta_view={self.delta_view}: must be > 0")
+        if self.push_candidates < 1:
+            raise ValueError(f"push_candidates={self.push_candidates}: must be >= 1")
+
+
+@dataclass
+class PushOption:
+    """A push candidate with its predicted outcome."""
+
+    push: Push
+    belief: Belief
+    """Predicted post-push belief (manipulation CNABU)."""
+    vig_push: float
+    best_view: int
+    """Fixed-set index of the best view on the predicted belief."""
+
+
+class ActionSelector:
+    """Scores push candidates and decides between the proposed view and the best push."""
+
+    def __init__(
+        self,
+        shelf: ShelfGeometry,
+        grid: GridSpec,
+        predictor: PushPredictor | None,
+        push_config: PushConfig,
+        config: SelectorConfig | None = None,
+    ):
+        self.cfg = config or SelectorConfig()
+        self.cfg.validate()
+        self.shelf, self.grid = shelf, grid
+        self.predictor = predictor
+        self.push_config = push_config
+        self.poses = look_at_pose(*fixed_views(shelf))
+
+    def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
+        """VIG_nbv of one view on the current belief."""
+        pose = look_at_pose(position.reshape(1, 3).float(), target.reshape(1, 3).float())
+        return float(vig(belief.occupancy_prob()[:1], pose, self.grid, self.cfg.vig)[0, 0])
+
+    def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
+        """Predicted belief and VIG_push of each push candidate."""
+        if not pushes:
+            return []
+        if self.predictor is None:
+            raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
+        options = []
+        for push in pushes:
+            swept = swept_volume(push.start, push.end, self.push_config, self.shelf)
+            predicted, _ = self.predictor.predict(belief, swept)
+            gains = vig(predicted.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig)[0]
+            best = int(gains.argmax())
+            options.append(PushOption(push, predicted, float(gains[best]), best))
+        return options
+
+    def choose(self, vig_nbv: float, options: list[PushOption]) -> PushOption | None:
+        """The push to execute, or None for the view (VIG_nbv * Delta_view > every VIG_push)."""
+        if not options:
+            return None
+        best = max(options, key=lambda o: o.vig_push)
+        return None if vig_nbv * self.cfg.delta_view > best.vig_push else best

@@ -1,0 +1,94 @@
+"""The mapping loop: every method runs on the real task; the selector pushes when told to."""
+
+import json
+
+import pytest
+import torch
+
+from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.loop import (
+    METHODS,
+    EpisodeConfig,
+    get_method,
+    map_certainty,
+    run_episode,
+)
+from mem_maniskill.planning.proposers import two_step_values
+from mem_maniskill.planning.selector import SelectorConfig
+from mem_maniskill.planning.views import fixed_views
+from mem_maniskill.planning.vig import VIGConfig, vig, visibility
+
+SEED = 200003
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_each_method_runs_a_few_steps(shelf_env, method):
+    log = run_episode(SEED, method, budget=2, env=shelf_env)
+    assert [s["step"] for s in log.steps] == [1, 2]
+    s = log.summary
+    assert s["method"] == method and s["steps"] == 2 and s["terminated"] == "budget"
+    assert 0.3 < s["final_occ_miou"] <= 1 and 0.05 < s["final_sem_miou"] <= 1
+    assert s["iteration_s"] >= s["view_selection_s"] > 0
+    for step in log.steps:
+        assert step["kind"] in ("view", "push")
+        json.dumps(step)  # one steps.jsonl line each
+    if METHODS[method].pushes == "none":
+        assert s["push_selection_s"] is None and s["num_pushes"] == 0
+    else:
+        assert s["push_selection_s"] is not None
+    # views are informative: the map gets better than the prior's
+    assert log.steps[-1]["sem_miou"] > 0.1
+
+
+def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
+    cfg = EpisodeConfig(selector=SelectorConfig(delta_view=1e-6, push_candidates=2))
+    log = run_episode(SEED, "pomdp-cnabu-informed", budget=3, config=cfg, env=shelf_env)
+    kinds = [s["kind"] for s in log.steps]
+    assert kinds[0] == "view"  # nothing to push on the prior belief
+    pushes = [s for s in log.steps if s["kind"] == "push"]
+    assert pushes, kinds
+    p = pushes[0]
+    assert p["push_candidates"] >= 1 and max(p["vig_push"]) > 1e-6 * p["vig_nbv"]
+    assert 0.05 <= p["push"]["length"] <= 0.25
+    assert log.summary["num_pushes"] == len(pushes)
+    assert log.summary["displacement_m"] == pytest.approx(
+        sum(s["events"]["moved_m"] for s in pushes), abs=1e-3
+    )
+    assert log.summary["displacement_m"] > 0.01  # the pushed object moved
+
+
+def test_two_step_value_adds_the_best_second_view():
+    shelf = ShelfGeometry()
+    grid = GridSpec.preset("coarse", shelf.interior_min)
+    p = torch.full(grid.shape, 0.5)
+    p[:, 15:20, :10] = 0.95  # a wall of boxes across the middle
+    pos, tgt = fixed_views(shelf)
+    poses = look_at_pose(pos, tgt)[::30]
+    cfg = VIGConfig(stride=32)
+    g1, value = two_step_values(p, poses, grid, cfg, lookahead=True)
+    assert torch.allclose(g1, vig(p[None], poses, grid, cfg)[0], rtol=1e-4)
+    first = int(value.argmax())
+    known = visibility(p, poses[first : first + 1], grid, cfg)
+    second = vig(p[None], poses, grid, cfg, known=known)[0]
+    second[first] = float("-inf")
+    assert float(value[first]) == pytest.approx(float(g1[first] + second.max()), rel=1e-4)
+    assert (value >= g1 - 1e-3).all()
+    g1b, vb = two_step_values(p, poses, grid, cfg, lookahead=False)
+    assert torch.equal(g1b, vb)
+
+
+def test_certainty_and_bad_inputs():
+    grid = GridSpec.preset("coarse", ShelfGeometry().interior_min)
+    b = Belief.prior(grid, 15)
+    assert map_certainty(b) == 0.0
+    b.beta[:] = 50.0
+    assert map_certainty(b) == 1.0
+    with pytest.raises(ValueError, match="method='nbv'.*random-view"):
+        get_method("nbv")
+    with pytest.raises(ValueError, match="budget"):
+        run_episode(SEED, "random-view", budget=0)
+    with pytest.raises(ValueError, match="delta_view"):
+        EpisodeConfig(selector=SelectorConfig(delta_view=0)).validate()
