@@ -4,7 +4,9 @@ Each (method, seed) episode writes OUT/<method>/<seed>/steps.jsonl and summary.j
 `mem run`, without video); finished episodes are skipped, so an interrupted evaluation
 resumes. Episodes run in worker processes (one env each). At the end, OUT/results.json and
 OUT/results.md hold mean +- std per method of the final mIoUs, displacement, pushes,
-collision rate and timings, and OUT/miou_curves.png the mIoU over the steps.
+collision rate and timings, over all scenes and over the occlusion-heavy half (by the
+fraction of object cells no fixed view can see, OUT/scenes.json), and OUT/miou_curves.png
+the mIoU over the steps.
 """
 
 from __future__ import annotations
@@ -17,8 +19,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
+from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, get_method
+from mem_maniskill.planning.views import fixed_views
+from mem_maniskill.planning.vig import VIGConfig, visibility
 
 
 @dataclass
@@ -33,7 +41,28 @@ class EvalPlanningConfig:
     workers: int = 2
     threads: int = 1
     """Torch threads per worker."""
+    suite: Path | None = None
+    """YAML suite (e.g. tasks/planning_eval.yaml) whose keys methods / seeds / budget
+    replace those fields."""
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+    def apply_suite(self) -> None:
+        if self.suite is None:
+            return
+        import yaml
+
+        data = yaml.safe_load(Path(self.suite).read_text()) or {}
+        unknown = set(data) - {"methods", "seeds", "budget"}
+        if unknown:
+            raise ValueError(
+                f"{self.suite}: unknown keys {sorted(unknown)}; allowed methods, seeds, budget"
+            )
+        if "methods" in data:
+            self.methods = tuple(data["methods"])
+        if "seeds" in data:
+            self.seeds = str(data["seeds"])
+        if "budget" in data:
+            self.budget = int(data["budget"])
 
 
 def _episode(job: tuple[str, int, int, Path, EpisodeConfig, int]) -> tuple[str, int]:
@@ -49,6 +78,7 @@ def _episode(job: tuple[str, int, int, Path, EpisodeConfig, int]) -> tuple[str, 
 
 def evaluate(cfg: EvalPlanningConfig) -> dict:
     """Run the missing episodes, then aggregate all of them."""
+    cfg.apply_suite()
     for m in cfg.methods:
         get_method(m)
     seeds = parse_seeds(cfg.seeds)
@@ -73,38 +103,89 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
                     bar.update(1)
                     bar.set_postfix(last=f"{m}/{s}")
         bar.close()
-    return aggregate(out, cfg.methods, seeds)
+    return aggregate(out, cfg.methods, seeds, cfg.episode)
+
+
+def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
+    """Occlusion of the current scene: the fraction of top-down object cells of which no
+    fixed-set view sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
+    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
+    poses = look_at_pose(*fixed_views(u.task_config.shelf))
+    vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
+    seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
+    objects = gt.semantics > 0
+    return float((objects & ~seen).sum() / objects.sum().clamp(min=1))
+
+
+def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict[int, float]:
+    """`hidden_fraction` of each scene at reset, cached in OUT/scenes.json."""
+    path = out / "scenes.json"
+    cache = {int(k): v for k, v in json.loads(path.read_text()).items()} if path.is_file() else {}
+    missing = [s for s in seeds if s not in cache]
+    if missing:
+        from mem_maniskill.cnabu.inference import load_observation_updater
+
+        grid = load_observation_updater(episode.obs_weights).grid
+        env = make_shelf_env(obs_mode="none")
+        for s in missing:
+            env.reset(seed=s)
+            cache[s] = round(hidden_fraction(env.unwrapped, grid), 4)
+        env.close()
+        path.write_text(json.dumps({str(k): v for k, v in sorted(cache.items())}, indent=1))
+    return {s: cache[s] for s in seeds}
 
 
 _KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes")
 _TIMES = ("view_selection_s", "push_selection_s", "iteration_s")
 
 
-def aggregate(out: Path, methods, seeds: list[int]) -> dict:
-    """results.json, results.md and miou_curves.png from the episodes' files."""
+def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | None = None) -> dict:
+    """results.json, results.md and miou_curves.png from the episodes' files. Scenes whose
+    hidden fraction is at least the median are the occlusion-heavy ones (second table)."""
+    occlusion = scene_occlusion(out, seeds, episode or EpisodeConfig())
+    heavy = [s for s in seeds if occlusion[s] >= float(np.median(list(occlusion.values())))]
     table: dict = {}
+    heavy_table: dict = {}
     curves: dict = {}
     for m in methods:
         runs = [out / m / str(s) for s in seeds if (out / m / str(s) / "summary.json").is_file()]
         if not runs:
             continue
         sums = [json.loads((r / "summary.json").read_text()) for r in runs]
-        row: dict = {"episodes": len(sums), "seeds": [s["seed"] for s in sums]}
-        for k in _KEYS + _TIMES:
-            v = [s[k] for s in sums if s[k] is not None]
-            row[k] = [round(float(np.mean(v)), 4), round(float(np.std(v)), 4)] if v else None
-        row["collision_pct"] = round(100 * float(np.mean([s["collision"] for s in sums])), 1)
-        table[m] = row
+        table[m] = _row(sums)
+        hs = [x for x in sums if x["seed"] in heavy]
+        if hs:
+            heavy_table[m] = _row(hs)
         curves[m] = [
             [json.loads(line) for line in (r / "steps.jsonl").read_text().splitlines()]
             for r in runs
         ]
-    result = {"seeds": seeds, "methods": table}
+    result = {
+        "seeds": seeds,
+        "hidden_fraction": {str(k): v for k, v in occlusion.items()},
+        "occlusion_heavy_seeds": heavy,
+        "methods": table,
+        "occlusion_heavy": heavy_table,
+    }
     (out / "results.json").write_text(json.dumps(result, indent=1))
-    (out / "results.md").write_text(_markdown(table))
+    md = _markdown(table)
+    if heavy_table:
+        md += f"\nOcclusion-heavy scenes {heavy} (hidden fraction >= median):\n\n"
+        md += _markdown(heavy_table)
+    (out / "results.md").write_text(md)
     if curves:
         _plot(curves, out / "miou_curves.png")
     return result
+
+
+def _row(sums: list[dict]) -> dict:
+    row: dict = {"episodes": len(sums), "seeds": [s["seed"] for s in sums]}
+    for k in _KEYS + _TIMES:
+        v = [s[k] for s in sums if s[k] is not None]
+        row[k] = [round(float(np.mean(v)), 4), round(float(np.std(v)), 4)] if v else None
+    row["collision_pct"] = round(100 * float(np.mean([s["collision"] for s in sums])), 1)
+    return row
 
 
 def _fmt(v) -> str:

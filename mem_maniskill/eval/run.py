@@ -3,7 +3,8 @@
 DIR/steps.jsonl gets one line per step as the episode goes (flushed, so a crashed run keeps
 what it did); DIR/summary.json is written atomically at the end; DIR/rollout.mp4 shows the
 scene, the wrist camera and the top-down belief, with the push sampler's targets, corridors,
-candidates and the chosen push drawn on it for push steps.
+candidates and the chosen push drawn on it for push steps; for each push chosen by the
+informed sampler, DIR/push_stages_<step>.png shows its four stages (paper Fig. 3).
 """
 
 from __future__ import annotations
@@ -18,7 +19,13 @@ import numpy as np
 from tqdm import tqdm
 
 from mem_maniskill.envs.shelf_env import make_shelf_env
-from mem_maniskill.eval.visualize import label_image, push_overlay, side_by_side, upscale
+from mem_maniskill.eval.visualize import (
+    informed_figure,
+    label_image,
+    push_overlay,
+    side_by_side,
+    upscale,
+)
 from mem_maniskill.planning.loop import (
     EpisodeConfig,
     EpisodeLog,
@@ -59,6 +66,7 @@ class _Recorder:
     def __init__(self, env, out: Path, cfg: RunConfig, budget: int):
         self.u = env.unwrapped
         self.cfg = cfg
+        self.out = out
         self.lines = (out / "steps.jsonl").open("w")
         self.frames: list[np.ndarray] = []
         self.map = None
@@ -84,6 +92,9 @@ class _Recorder:
         self.lines.flush()
         self.bar.update(1)
         self.bar.set_postfix(kind=ctx.step["kind"], sem=ctx.step["sem_miou"])
+        if ctx.stages is not None and ctx.chosen is not None:
+            fig = informed_figure(ctx.belief, ctx.grid, ctx.stages)
+            imageio.imwrite(self.out / f"push_stages_{ctx.step['step']:03d}.png", fig)
         if not self.cfg.video:
             return
         overlay = push_overlay(ctx.belief, ctx.grid, ctx.candidates, ctx.chosen, ctx.stages, 360)

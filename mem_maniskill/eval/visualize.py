@@ -58,73 +58,99 @@ def side_by_side(images: list[np.ndarray], height: int = 480) -> np.ndarray:
     return np.ascontiguousarray(row)
 
 
+class _Canvas:
+    """A top-down image with `front_cells` rows of the area in front of the shelf added at
+    the bottom (where pushes into front objects start), to draw grid cells and world points."""
+
+    def __init__(self, img: np.ndarray, grid, height: int, front_cells: int = 12):
+        from PIL import Image, ImageDraw
+
+        self.ny = img.shape[0]
+        pad = np.full((front_cells, img.shape[1], 3), 235, np.uint8)
+        img = np.concatenate([img, pad], axis=0)
+        self.f = height / img.shape[0]
+        self.grid = grid
+        self.image = Image.fromarray(upscale(img, height))
+        self.draw = ImageDraw.Draw(self.image)
+
+    def cell(self, x: float, y: float) -> tuple[float, float]:
+        return ((x + 0.5) * self.f, (self.ny - y - 0.5) * self.f)
+
+    def world(self, p) -> tuple[float, float]:
+        g = self.grid
+        return self.cell(
+            (p[0] - g.origin[0]) / g.voxel_size - 0.5, (p[1] - g.origin[1]) / g.voxel_size - 0.5
+        )
+
+    def arrow(self, push, color, width: int) -> None:
+        a, b = self.world(push.start), self.world(push.end)
+        self.draw.line([a, b], fill=color, width=width)
+        r = 2 * width
+        self.draw.ellipse([b[0] - r, b[1] - r, b[0] + r, b[1] + r], outline=color, width=width)
+
+    def targets(self, stages) -> None:
+        for tx, ty in stages.targets:
+            x, y = self.cell(tx, ty)
+            self.draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(220, 30, 30))
+
+    def corridors(self, stages) -> None:
+        for c in stages.best_corridors:
+            t = self.cell(*c.target)
+            corners = [self.cell(c.columns[0] - 0.5, -0.5), self.cell(c.columns[1] + 0.5, -0.5)]
+            self.draw.polygon([t, *corners], outline=(230, 190, 0), width=2)
+
+    def sectors(self, stages) -> None:
+        for s in stages.sectors:
+            cx, cy = np.argwhere(stages.instances == s.instance).mean(axis=0)
+            r = s.reach / self.grid.voxel_size + 4
+            for a in s.angles:
+                end = self.cell(cx + r * np.cos(a), cy + r * np.sin(a))
+                self.draw.line([self.cell(cx, cy), end], fill=(40, 90, 230), width=2)
+
+    def array(self) -> np.ndarray:
+        return np.asarray(self.image)
+
+
 def push_overlay(
-    belief: Belief,
-    grid,
-    candidates: list,
-    chosen=None,
-    stages=None,
-    height: int = 320,
-    front_cells: int = 12,
+    belief: Belief, grid, candidates: list, chosen=None, stages=None, height: int = 320
 ) -> np.ndarray:
-    """Top-down belief with the push sampler's work drawn on it, [height', W, 3] uint8.
+    """Top-down belief with the push sampler's work drawn on it, [height, W, 3] uint8.
 
     Red dots: target locations; yellow: the best visibility corridor of each target; blue:
     the pushing sectors tried (from the occluder's centroid); grey: push candidates; green:
-    the chosen push. `front_cells` rows of the area in front of the shelf are added at the
-    bottom, where pushes into front objects start.
+    the chosen push.
     """
-    from PIL import Image, ImageDraw
-
-    img = belief_image(belief)
-    ny = img.shape[0]
-    pad = np.full((front_cells, img.shape[1], 3), 235, np.uint8)
-    img = np.concatenate([img, pad], axis=0)
-    f = height / img.shape[0]
-    canvas = Image.fromarray(upscale(img, height))
-    draw = ImageDraw.Draw(canvas)
-
-    def cell(x: float, y: float) -> tuple[float, float]:
-        return ((x + 0.5) * f, (ny - y - 0.5) * f)
-
-    def world(p) -> tuple[float, float]:
-        return cell(
-            (p[0] - grid.origin[0]) / grid.voxel_size - 0.5,
-            (p[1] - grid.origin[1]) / grid.voxel_size - 0.5,
-        )
-
-    def arrow(push, color, width) -> None:
-        a, b = world(push.start), world(push.end)
-        draw.line([a, b], fill=color, width=width)
-        draw.ellipse(
-            [b[0] - 2 * width, b[1] - 2 * width, b[0] + 2 * width, b[1] + 2 * width],
-            outline=color,
-            width=width,
-        )
-
+    c = _Canvas(belief_image(belief), grid, height)
     if stages is not None:
-        for c in stages.best_corridors:
-            t = cell(*c.target)
-            draw.polygon(
-                [t, cell(c.columns[0] - 0.5, -0.5), cell(c.columns[1] + 0.5, -0.5)],
-                outline=(230, 190, 0),
-                width=2,
-            )
-        if stages.instances is not None:
-            for s in stages.sectors:
-                cx, cy = np.argwhere(stages.instances == s.instance).mean(axis=0)
-                r = s.reach / grid.voxel_size + 4
-                for a in s.angles:
-                    draw.line(
-                        [cell(cx, cy), cell(cx + r * np.cos(a), cy + r * np.sin(a))],
-                        fill=(40, 90, 230),
-                        width=2,
-                    )
-        for tx, ty in stages.targets:
-            x, y = cell(tx, ty)
-            draw.ellipse([x - 4, y - 4, x + 4, y + 4], fill=(220, 30, 30))
+        c.corridors(stages)
+        c.sectors(stages)
+        c.targets(stages)
     for p in candidates:
-        arrow(p, (120, 120, 120), 1)
+        c.arrow(p, (120, 120, 120), 1)
     if chosen is not None:
-        arrow(chosen, (20, 170, 40), 3)
-    return np.asarray(canvas)
+        c.arrow(chosen, (20, 170, 40), 3)
+    return c.array()
+
+
+def informed_figure(belief: Belief, grid, stages, height: int = 320) -> np.ndarray:
+    """The informed sampler's four stages side by side (paper Fig. 3): (a) belief, (b) the
+    uncertainty-based distance map with the targets, (c) visibility corridors with the
+    occluders shaded, (d) pushing sectors with the candidates (feasible ones green)."""
+    a = _Canvas(belief_image(belief), grid, height)
+    b = _Canvas(scalar_image(stages.distance), grid, height)
+    b.targets(stages)
+    shaded = belief_image(belief).astype(np.float32)
+    mask = _top_down(np.isin(stages.instances, stages.occluders))
+    shaded[mask] = shaded[mask] * 0.4 + np.array([255, 215, 0]) * 0.6
+    c = _Canvas(shaded.astype(np.uint8), grid, height)
+    c.corridors(stages)
+    c.targets(stages)
+    d = _Canvas(belief_image(belief), grid, height)
+    d.sectors(stages)
+    for p in stages.candidates:
+        d.arrow(p, (120, 120, 120), 1)
+    for p in stages.feasible:
+        d.arrow(p, (20, 170, 40), 2)
+    gap = np.full((height, 8, 3), 255, np.uint8)
+    panels = [a.array(), gap, b.array(), gap, c.array(), gap, d.array()]
+    return np.concatenate(panels, axis=1)

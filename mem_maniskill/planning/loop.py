@@ -149,7 +149,7 @@ def _round(v: torch.Tensor | list | tuple, n: int = 4) -> list[float]:
 
 
 class _Episode:
-    """State of one episode; `run` steps it to the end."""
+    """State of one episode: models, proposer, sampler, selector, belief; executes actions."""
 
     def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
         self.u = env.unwrapped
@@ -184,7 +184,6 @@ class _Episode:
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()
         self.displacement = 0.0
-        self.num_pushes = 0
 
     def ground_truth(self):
         return ground_truth(Primitives(**self.u.object_primitives()), self.grid)
@@ -223,7 +222,6 @@ class _Episode:
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved
-        self.num_pushes += 1
         return {
             "executed": res.executed,
             "moved_m": round(moved, 4),

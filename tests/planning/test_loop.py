@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.envs.config import ShelfGeometry, WristCamera
 from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
@@ -24,9 +24,15 @@ from mem_maniskill.planning.vig import VIGConfig, vig, visibility
 SEED = 200003
 
 
+def _fast(**selector) -> EpisodeConfig:
+    """Sparse rays (every 32nd pixel of 320x240): the same code, a fraction of the time."""
+    rays = VIGConfig(camera=WristCamera(width=320, height=240), stride=32)
+    return EpisodeConfig(view_vig=rays, selector=SelectorConfig(vig=rays, **selector))
+
+
 @pytest.mark.parametrize("method", list(METHODS))
 def test_each_method_runs_a_few_steps(shelf_env, method):
-    log = run_episode(SEED, method, budget=2, env=shelf_env)
+    log = run_episode(SEED, method, budget=2, config=_fast(), env=shelf_env)
     assert [s["step"] for s in log.steps] == [1, 2]
     s = log.summary
     assert s["method"] == method and s["steps"] == 2 and s["terminated"] == "budget"
@@ -44,7 +50,7 @@ def test_each_method_runs_a_few_steps(shelf_env, method):
 
 
 def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
-    cfg = EpisodeConfig(selector=SelectorConfig(delta_view=1e-6, push_candidates=2))
+    cfg = _fast(delta_view=1e-6, push_candidates=2)
     log = run_episode(SEED, "pomdp-cnabu-informed", budget=3, config=cfg, env=shelf_env)
     kinds = [s["kind"] for s in log.steps]
     assert kinds[0] == "view"  # nothing to push on the prior belief
@@ -92,3 +98,20 @@ def test_certainty_and_bad_inputs():
         run_episode(SEED, "random-view", budget=0)
     with pytest.raises(ValueError, match="delta_view"):
         EpisodeConfig(selector=SelectorConfig(delta_view=0)).validate()
+
+
+def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():
+    from mem_maniskill.envs.pushing import PushConfig
+    from mem_maniskill.planning.pushes import Push
+    from mem_maniskill.planning.selector import ActionSelector, PushOption
+
+    shelf = ShelfGeometry()
+    grid = GridSpec.preset("coarse", shelf.interior_min)
+    sel = ActionSelector(shelf, grid, None, PushConfig())
+    b = Belief.prior(grid, 15)
+    opts = [PushOption(Push((0.0, 0.7), (0.0, 1.0), 0.1), b, g, 0) for g in (150.0, 250.0)]
+    assert sel.choose(100.0, []) is None
+    assert sel.choose(100.0, opts[:1]) is None  # 100 * 2 > 150: the view
+    assert sel.choose(100.0, opts) is opts[1]  # 250 > 200: the best push
+    with pytest.raises(RuntimeError, match="manipulation CNABU"):
+        sel.evaluate_pushes(b, [opts[0].push])

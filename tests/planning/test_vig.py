@@ -67,3 +67,12 @@ def test_views_of_the_fixed_set_look_into_the_shelf():
     pos, tgt = fixed_views(ShelfGeometry())
     g = vig(torch.full((1, *GRID.shape), 0.5), look_at_pose(pos[::60], tgt[::60]), GRID, CFG)
     assert bool((g > 0).all())
+
+
+def test_walls_and_boards_are_opaque():
+    p = torch.full((1, *GRID.shape), 0.5)
+    through_wall = ((-0.6, 0.9, 0.1), (0.0, 0.9, 0.1))  # beside the shelf, looking at its side
+    from_above = ((0.0, 0.9, 0.6), (0.0, 0.95, 0.1))  # above the top board, looking down
+    front = ((0.0, 0.45, 0.1), (0.0, 0.9, 0.1))
+    g = vig(p, _views([through_wall, from_above, front]), GRID, CFG)[0]
+    assert float(g[0]) == 0.0 and float(g[1]) == 0.0 and float(g[2]) > 0
