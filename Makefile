@@ -27,6 +27,8 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(VENV)/bin/mem bench fusion
 	$(VENV)/bin/mem bench env
+	$(VENV)/bin/mem bench vig
+	$(VENV)/bin/mem bench plan --seed 200003
 
 clean:
 	rm -rf $(VENV) runs

@@ -268,12 +268,14 @@ def run_episode(
             t_view = time.perf_counter() - t0
             vig_nbv = ep.selector.view_gain(ep.belief, view.position, view.target) if view else 0.0
             certainty = map_certainty(ep.belief, cfg.certain_threshold)
-            pushes, options, chosen, t_push = [], [], None, None
+            pushes, options, chosen, t_push, vig_best = [], [], None, None, None
             if ep.sampler is not None and certainty < cfg.completion:
                 t1 = time.perf_counter()
                 pushes = ep.sample_pushes()
                 options = ep.selector.evaluate_pushes(ep.belief, pushes)
-                chosen = ep.selector.choose(vig_nbv, options)
+                if options:
+                    vig_best = ep.selector.best_view_gain(ep.belief)
+                    chosen = ep.selector.choose(vig_best, options)
                 if view is None and options:
                     chosen = max(options, key=lambda o: o.vig_push)
                 t_push = time.perf_counter() - t1
@@ -306,6 +308,7 @@ def run_episode(
             metrics = map_metrics(ep.belief.to("cpu"), gt)
             rec.update(
                 vig_nbv=round(vig_nbv, 3),
+                vig_best_view=None if vig_best is None else round(vig_best, 3),
                 vig_push=[round(o.vig_push, 3) for o in options],
                 push_candidates=len(pushes),
                 **{key: round(v, 5) for key, v in metrics.items()},

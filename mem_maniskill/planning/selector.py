@@ -1,10 +1,11 @@
 """Push gain and the view-or-push decision (paper Sec. III-D).
 
 Each push candidate is simulated by the manipulation CNABU (predicted post-push belief); its
-gain VIG_push is the best fixed-set view's VIG on that belief. The view proposed for the
-current belief has VIG_nbv. The selector executes the view when VIG_nbv * Delta_view >
-VIG_push for every push, else the best push (whose predicted belief becomes the map). Both
-gains are computed with the same ray-casting config, so they are comparable.
+gain VIG_push is the best fixed-set view's VIG on that belief. VIG_nbv, the maximum expected
+gain of view planning, is the best fixed-set view's VIG on the current belief. The selector
+executes the proposed view when VIG_nbv * Delta_view > VIG_push for every push, else the
+best push (whose predicted belief becomes the map). Both gains are the same maximum under
+the same ray-casting config, so they are comparable.
 """
 
 from __future__ import annotations
@@ -77,9 +78,13 @@ class ActionSelector:
         self.poses = look_at_pose(*fixed_views(shelf))
 
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
-        """VIG_nbv of one view on the current belief."""
+        """VIG of one view (the proposed one) on the current belief."""
         pose = look_at_pose(position.reshape(1, 3).float(), target.reshape(1, 3).float())
         return float(vig(belief.occupancy_prob()[:1], pose, self.grid, self.cfg.vig)[0, 0])
+
+    def best_view_gain(self, belief: Belief) -> float:
+        """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief."""
+        return float(vig(belief.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig).max())
 
     def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
         """Predicted belief and VIG_push of each push candidate."""

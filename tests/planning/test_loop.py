@@ -57,7 +57,9 @@ def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
     pushes = [s for s in log.steps if s["kind"] == "push"]
     assert pushes, kinds
     p = pushes[0]
-    assert p["push_candidates"] >= 1 and max(p["vig_push"]) > 1e-6 * p["vig_nbv"]
+    assert p["push_candidates"] >= 1 and max(p["vig_push"]) > 1e-6 * p["vig_best_view"]
+    # the decision uses the best fixed view's gain, at least that of the proposed view
+    assert p["vig_best_view"] >= p["vig_nbv"] - 1e-3
     assert 0.05 <= p["push"]["length"] <= 0.25
     assert log.summary["num_pushes"] == len(pushes)
     assert log.summary["displacement_m"] == pytest.approx(
