@@ -57,6 +57,12 @@ class EvalPlanningConfig:
             raise ValueError(
                 f"{self.suite}: unknown keys {sorted(unknown)}; allowed methods, seeds, budget"
             )
+        defaults = EvalPlanningConfig()
+        for key in ("methods", "seeds", "budget"):
+            if key in data and getattr(self, key) != getattr(defaults, key):
+                raise ValueError(
+                    f"{key}: given both as a flag and in the suite {self.suite}; use one"
+                )
         if "methods" in data:
             self.methods = tuple(data["methods"])
         if "seeds" in data:

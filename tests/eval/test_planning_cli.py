@@ -77,3 +77,5 @@ def test_suite_yaml_sets_methods_seeds_budget(tmp_path):
     bad.write_text("budget: 3\nsteps: 4\n")
     with pytest.raises(ValueError, match=r"unknown keys \['steps'\]"):
         EvalPlanningConfig(suite=bad).apply_suite()
+    with pytest.raises(ValueError, match="budget: given both as a flag and in the suite"):
+        EvalPlanningConfig(suite="tasks/planning_eval.yaml", budget=5).apply_suite()
