@@ -16,6 +16,9 @@ import torch
 
 from mem_maniskill.mapping.grid import GridSpec
 
+PRIOR_VARIANCE = 1.0 / 12.0
+"""Var[Beta(1, 1)]: the occupancy uncertainty u_o of the uninformed prior (its maximum)."""
+
 
 @dataclass
 class Belief:

@@ -27,11 +27,9 @@ from typing import Literal
 import numpy as np
 from scipy import ndimage
 
-from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import Push
-
-_PRIOR_VAR = 1.0 / 12.0  # Var[Beta(1, 1)]: occupancy uncertainty is normalised by it
 
 
 @dataclass
@@ -123,7 +121,7 @@ class InformedStages:
 def top_down_maps(belief: Belief, index: int = 0) -> dict[str, np.ndarray]:
     """[X, Y] maps: occupancy (column max), u_o (column max, / prior var), u_s, labels."""
     p = belief.occupancy_prob()[index].amax(dim=-1)
-    uo = belief.occupancy_uncertainty()[index].amax(dim=-1) / _PRIOR_VAR
+    uo = belief.occupancy_uncertainty()[index].amax(dim=-1) / PRIOR_VARIANCE
     return {
         "occupancy": p.cpu().numpy().astype(np.float64),
         "u_o": uo.clamp(0, 1).cpu().numpy().astype(np.float64),

@@ -27,7 +27,7 @@ from mem_maniskill.cnabu.inference import (
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.envs.shelf_env import make_shelf_env
-from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
@@ -35,11 +35,9 @@ from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import POMDPViews, RandomViews, ViewCandidate
-from mem_maniskill.planning.pushes import Push, RandomPushConfig, RandomPushSampler
+from mem_maniskill.planning.pushes import Push, PushSampler, RandomPushConfig, RandomPushSampler
 from mem_maniskill.planning.selector import ActionSelector, PushOption, SelectorConfig
 from mem_maniskill.planning.vig import VIGConfig
-
-_PRIOR_VAR = 1.0 / 12.0
 
 
 @dataclass(frozen=True)
@@ -140,7 +138,7 @@ class StepContext:
 
 def map_certainty(belief: Belief, threshold: float = 0.1, index: int = 0) -> float:
     """Fraction of voxels whose occupancy uncertainty is below `threshold` of the prior's."""
-    u = belief.occupancy_uncertainty()[index] / _PRIOR_VAR
+    u = belief.occupancy_uncertainty()[index] / PRIOR_VARIANCE
     return float((u < threshold).float().mean())
 
 
@@ -165,7 +163,7 @@ class _Episode:
         else:
             self.views = POMDPViews(shelf, self.grid, cfg.view_vig, cfg.lookahead)
         predictor: PushPredictor | None = None
-        self.sampler: RandomPushSampler | InformedPushSampler | None = None
+        self.sampler: PushSampler | None = None
         if method.pushes != "none":
             predictor = load_push_predictor(cfg.push_weights, cfg.device)
             if predictor.grid.shape != self.grid.shape:

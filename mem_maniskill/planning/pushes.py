@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -86,6 +87,20 @@ def frontier_cells(occupied: torch.Tensor, inner: int, outer: int) -> torch.Tens
     """[X, Y] bool: cells more than `inner` and at most `outer` cells (Chebyshev) from the
     nearest occupied cell: where the tool can stand just clear of an object."""
     return _grow(occupied, outer) & ~_grow(occupied, inner)
+
+
+class PushSampler(Protocol):
+    """What the mapping loop needs of a push sampler (random or uncertainty-informed)."""
+
+    def sample(
+        self,
+        belief: Belief,
+        count: int,
+        feasible: Callable[[Push], bool] = ...,
+        index: int = 0,
+    ) -> list[Push]:
+        """Up to `count` pushes that `feasible` accepts, for env `index` of the belief."""
+        ...
 
 
 class RandomPushSampler:
