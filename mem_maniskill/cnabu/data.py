@@ -22,6 +22,7 @@ import h5py
 import numpy as np
 import torch
 
+from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -154,9 +155,7 @@ def _read_push(p: h5py.Group) -> PushRecord:
 
 
 def write_manifest(root: Path, data: dict) -> None:
-    tmp = root / (MANIFEST + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, root / MANIFEST)
+    write_json_atomic(root / MANIFEST, data)
 
 
 def read_manifest(root: Path) -> dict:

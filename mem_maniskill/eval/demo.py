@@ -3,10 +3,8 @@ the evidential belief, and write metrics, maps and an off-screen video."""
 
 from __future__ import annotations
 
-import json
-import os
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -24,6 +22,7 @@ from mem_maniskill.eval.visualize import (
     side_by_side,
     upscale,
 )
+from mem_maniskill.fileio import config_json, write_json_atomic
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
@@ -57,12 +56,6 @@ class DemoConfig:
     """Write rollout.mp4 (renders every waypoint: slower)."""
     device: str = "cpu"
     """Torch device of the map."""
-
-
-def _write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 def run_demo(cfg: DemoConfig) -> list[dict]:
@@ -121,8 +114,8 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         )
         if cfg.video:
             record(-1)
-        _write_json_atomic(
-            out / "metrics.json", {"config": _jsonable(cfg), "initial": metrics0, "steps": steps}
+        write_json_atomic(
+            out / "metrics.json", {"config": config_json(cfg), "initial": metrics0, "steps": steps}
         )
 
     belief.save_npz(out / "belief.npz", grid)
@@ -141,9 +134,3 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         imageio.mimsave(out / "rollout.mp4", frames, fps=8, macro_block_size=1)
     env.close()
     return steps
-
-
-def _jsonable(cfg: DemoConfig) -> dict:
-    d = asdict(cfg)
-    d["out"] = str(d["out"])
-    return d

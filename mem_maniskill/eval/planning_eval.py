@@ -23,6 +23,7 @@ from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
+from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, get_method
 from mem_maniskill.planning.views import fixed_views
@@ -138,7 +139,7 @@ def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict
             env.reset(seed=s)
             cache[s] = round(hidden_fraction(env.unwrapped, grid), 4)
         env.close()
-        path.write_text(json.dumps({str(k): v for k, v in sorted(cache.items())}, indent=1))
+        write_json_atomic(path, {str(k): v for k, v in sorted(cache.items())})
     return {s: cache[s] for s in seeds}
 
 
@@ -174,7 +175,7 @@ def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | Non
         "methods": table,
         "occlusion_heavy": heavy_table,
     }
-    (out / "results.json").write_text(json.dumps(result, indent=1))
+    write_json_atomic(out / "results.json", result)
     md = _markdown(table)
     if heavy_table:
         md += f"\nOcclusion-heavy scenes {heavy} (hidden fraction >= median):\n\n"

@@ -10,8 +10,7 @@ informed sampler, DIR/push_stages_<step>.png shows its four stages (paper Fig. 3
 from __future__ import annotations
 
 import json
-import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -26,6 +25,7 @@ from mem_maniskill.eval.visualize import (
     side_by_side,
     upscale,
 )
+from mem_maniskill.fileio import config_json, write_json_atomic
 from mem_maniskill.planning.loop import (
     EpisodeConfig,
     EpisodeLog,
@@ -52,12 +52,6 @@ class RunConfig:
     frame_every: int = 4
     """Video: keep every n-th frame during arm motions."""
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
-
-
-def write_json_atomic(path: Path, data) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
 
 
 class _Recorder:
@@ -143,9 +137,5 @@ def run(cfg: RunConfig) -> EpisodeLog:
     finally:
         rec.close(out)
         env.close()
-    write_json_atomic(out / "summary.json", {**log.summary, "config": _jsonable(cfg)})
+    write_json_atomic(out / "summary.json", {**log.summary, "config": config_json(cfg)})
     return log
-
-
-def _jsonable(cfg: RunConfig) -> dict:
-    return json.loads(json.dumps(asdict(cfg), default=str))

@@ -202,7 +202,7 @@ def visibility_corridors(
         cells = _ray_cells(t, np.array([x, 0.0]), (nx, ny))
         ids = instances[cells[:, 0], cells[:, 1]]
         seq: list[int] = []
-        for i in ids[::1]:
+        for i in ids:
             if i and i != own and (not seq or seq[-1] != i):
                 seq.append(int(i))
         p = float(weighted[cells[:, 0], cells[:, 1]].mean())
@@ -348,7 +348,7 @@ class InformedPushSampler:
         st = InformedStages(u, dist, targets, inst)
         self.stages = st
         for t in targets:
-            corridors = [c for c in visibility_corridors(t, maps, inst, g, cfg)]
+            corridors = visibility_corridors(t, maps, inst, g, cfg)
             st.corridors += corridors
             blocked = [c for c in corridors if c.objects]
             if not blocked:

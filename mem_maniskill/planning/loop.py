@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -174,7 +174,7 @@ class _Episode:
             if method.pushes == "random":
                 self.sampler = RandomPushSampler(self.grid, cfg.random_push, seed)
             else:
-                informed = InformedPushConfig(**{**asdict(cfg.informed), "variant": method.variant})
+                informed = replace(cfg.informed, variant=method.variant)
                 self.sampler = InformedPushSampler(self.grid, informed)
         self.selector = ActionSelector(
             shelf, self.grid, predictor, self.u.push_config, cfg.selector
@@ -260,12 +260,12 @@ def run_episode(
         log = EpisodeLog(seed, m.name)
         gt = ep.ground_truth()
         reason = "budget"
+        certainty = map_certainty(ep.belief, cfg.certain_threshold)
         for k in range(budget):
             t0 = time.perf_counter()
             view, tries = ep.pick_view()
             t_view = time.perf_counter() - t0
             vig_nbv = ep.selector.view_gain(ep.belief, view.position, view.target) if view else 0.0
-            certainty = map_certainty(ep.belief, cfg.certain_threshold)
             pushes, options, chosen, t_push, vig_best = [], [], None, None, None
             if ep.sampler is not None and certainty < cfg.completion:
                 t1 = time.perf_counter()
@@ -304,13 +304,14 @@ def run_episode(
                 )
                 gt = ep.ground_truth()
             metrics = map_metrics(ep.belief.to("cpu"), gt)
+            certainty = map_certainty(ep.belief, cfg.certain_threshold)
             rec.update(
                 vig_nbv=round(vig_nbv, 3),
                 vig_best_view=None if vig_best is None else round(vig_best, 3),
                 vig_push=[round(o.vig_push, 3) for o in options],
                 push_candidates=len(pushes),
                 **{key: round(v, 5) for key, v in metrics.items()},
-                certainty=round(map_certainty(ep.belief, cfg.certain_threshold), 5),
+                certainty=round(certainty, 5),
                 displacement_m=round(ep.displacement, 4),
                 events=events,
                 view_selection_s=round(t_view, 4),
@@ -334,7 +335,7 @@ def run_episode(
             if m.stop_on_fall and events and (events["fell"] or events["tipped"]):
                 reason = "fell"
                 break
-            if rec["certainty"] >= cfg.completion:
+            if certainty >= cfg.completion:
                 reason = "certainty"
                 break
         log.summary = summarize(log, reason)

@@ -27,8 +27,9 @@ def test_run_writes_steps_summary_and_video(tmp_path, capsys):
     lines = [json.loads(x) for x in (out / "steps.jsonl").read_text().splitlines()]
     assert len(lines) == 2 and all(STEP_KEYS <= set(s) for s in lines)
     assert lines[0]["kind"] == "view" and "position" in lines[0] and "target" in lines[0]
-    if lines[1]["kind"] == "push":  # with a tiny Delta_view, any feasible push wins
-        assert set(lines[1]["push"]) == {"start", "direction", "length"}
+    assert lines[1]["kind"] == "push"  # with a tiny Delta_view, any feasible push wins
+    assert set(lines[1]["push"]) == {"start", "direction", "length"}
+    assert (out / "push_stages_002.png").stat().st_size > 5000
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert summary["final_sem_miou"] == lines[-1]["sem_miou"] == printed["final_sem_miou"]
