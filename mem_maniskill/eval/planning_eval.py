@@ -168,18 +168,27 @@ def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | Non
             [json.loads(line) for line in (r / "steps.jsonl").read_text().splitlines()]
             for r in runs
         ]
+    per_scene = {m: _per_scene(out, m, seeds) for m in table}
+    paired = {
+        "all": paired_differences(per_scene, methods, seeds),
+        "occlusion_heavy": paired_differences(per_scene, methods, heavy),
+    }
     result = {
         "seeds": seeds,
         "hidden_fraction": {str(k): v for k, v in occlusion.items()},
         "occlusion_heavy_seeds": heavy,
         "methods": table,
         "occlusion_heavy": heavy_table,
+        "per_scene": per_scene,
+        "paired": paired,
     }
     write_json_atomic(out / "results.json", result)
     md = _markdown(table)
     if heavy_table:
         md += f"\nOcclusion-heavy scenes {heavy} (hidden fraction >= median):\n\n"
         md += _markdown(heavy_table)
+    if paired["all"]:
+        md += "\n" + _paired_markdown(paired)
     (out / "results.md").write_text(md)
     if curves:
         _plot(curves, out / "miou_curves.png")
@@ -193,6 +202,68 @@ def _row(sums: list[dict]) -> dict:
         row[k] = [round(float(np.mean(v)), 4), round(float(np.std(v)), 4)] if v else None
     row["collision_pct"] = round(100 * float(np.mean([s["collision"] for s in sums])), 1)
     return row
+
+
+_SCENE_KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes", "collision")
+
+
+def _per_scene(out: Path, method: str, seeds: list[int]) -> dict[str, dict]:
+    """The final numbers of each finished episode of `method`, by seed."""
+    rows = {}
+    for s in seeds:
+        f = out / method / str(s) / "summary.json"
+        if f.is_file():
+            summary = json.loads(f.read_text())
+            rows[str(s)] = {k: summary[k] for k in _SCENE_KEYS}
+    return rows
+
+
+def paired_differences(per_scene: dict, methods, seeds: list[int]) -> dict[str, dict]:
+    """Each pushing method against each view-only one on the scenes both finished: the
+    per-scene difference of the final mIoUs (mean, std) and on how many scenes it is above /
+    below zero (an episode without pushes repeats the view-only one's views, so ties are
+    exact). Scenes differ more from each other than methods do: the sharper comparison."""
+    pushing = [m for m in methods if m in per_scene and get_method(m).pushes != "none"]
+    viewing = [m for m in methods if m in per_scene and get_method(m).pushes == "none"]
+    pairs = {}
+    for p in pushing:
+        for v in viewing:
+            common = [str(s) for s in seeds if str(s) in per_scene[p] and str(s) in per_scene[v]]
+            if not common:
+                continue
+            row: dict = {"scenes": len(common)}
+            for key in ("final_occ_miou", "final_sem_miou"):
+                d = np.array([per_scene[p][s][key] - per_scene[v][s][key] for s in common])
+                row[key] = {
+                    "diff": [round(float(d.mean()), 4), round(float(d.std()), 4)],
+                    "better": int((d > 0).sum()),
+                    "worse": int((d < 0).sum()),
+                }
+            pairs[f"{p} - {v}"] = row
+    return pairs
+
+
+def _paired_markdown(paired: dict) -> str:
+    lines = [
+        "Paired per scene, pushing minus view-only: mean ± std of the difference "
+        "(scenes higher / lower / all):\n",
+        "| Pair | Occ. mIoU, all | Sem. mIoU, all | Occ. mIoU, occlusion-heavy | "
+        "Sem. mIoU, occlusion-heavy |",
+        "|---" * 5 + "|",
+    ]
+    for name in paired["all"]:
+        cells = []
+        for part in ("all", "occlusion_heavy"):
+            r = paired[part].get(name)
+            for key in ("final_occ_miou", "final_sem_miou"):
+                if r is None:
+                    cells.append("-")
+                else:
+                    d = r[key]["diff"]
+                    n = f"{r[key]['better']}/{r[key]['worse']}/{r['scenes']}"
+                    cells.append(f"{d[0]:+.3f} ± {d[1]:.3f} ({n})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _fmt(v) -> str:

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from mem_maniskill.cli import main
-from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
+from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate, paired_differences
 from mem_maniskill.planning.loop import EpisodeConfig
 
 SMALL = ["--episode.camera-width", "160", "--episode.camera-height", "120"]
@@ -61,6 +61,8 @@ def test_eval_planning_aggregates_and_resumes(tmp_path):
     hidden = result["hidden_fraction"]
     assert set(hidden) == {"200001", "200002"} and all(0.0 < h < 0.8 for h in hidden.values())
     assert result["occlusion_heavy_seeds"] and "random-view" in result["occlusion_heavy"]
+    assert set(result["per_scene"]["random-view"]) == {"200001", "200002"}
+    assert result["paired"] == {"all": {}, "occlusion_heavy": {}}  # no pushing method
     assert (tmp_path / "miou_curves.png").stat().st_size > 5000
     summary = tmp_path / "random-view" / "200001" / "summary.json"
     stamp = summary.stat().st_mtime_ns
@@ -80,3 +82,28 @@ def test_suite_yaml_sets_methods_seeds_budget(tmp_path):
         EvalPlanningConfig(suite=bad).apply_suite()
     with pytest.raises(ValueError, match="budget: given both as a flag and in the suite"):
         EvalPlanningConfig(suite="tasks/planning_eval.yaml", budget=5).apply_suite()
+
+
+def test_paired_differences_per_scene():
+    def scene(occ, sem):
+        return {"final_occ_miou": occ, "final_sem_miou": sem}
+
+    per_scene = {
+        "pomdp-cnabu-view": {"1": scene(0.8, 0.6), "2": scene(0.9, 0.7), "3": scene(0.7, 0.5)},
+        "pomdp-cnabu-informed": {"1": scene(0.8, 0.6), "2": scene(0.85, 0.8)},
+        "random-view": {"1": scene(0.6, 0.4)},
+    }
+    methods = ("random-view", "pomdp-cnabu-view", "pomdp-cnabu-informed")
+    pairs = paired_differences(per_scene, methods, [1, 2, 3])
+    assert set(pairs) == {
+        "pomdp-cnabu-informed - random-view",
+        "pomdp-cnabu-informed - pomdp-cnabu-view",
+    }
+    row = pairs["pomdp-cnabu-informed - pomdp-cnabu-view"]
+    assert row["scenes"] == 2  # scene 3 has no informed episode
+    assert row["final_sem_miou"]["diff"] == pytest.approx([0.05, 0.05])
+    assert (row["final_sem_miou"]["better"], row["final_sem_miou"]["worse"]) == (1, 0)
+    assert (row["final_occ_miou"]["better"], row["final_occ_miou"]["worse"]) == (0, 1)
+    assert pairs["pomdp-cnabu-informed - random-view"]["final_occ_miou"]["diff"][
+        0
+    ] == pytest.approx(0.2)
