@@ -2,10 +2,12 @@
 
 Each step proposes a view (the method's view proposer; the first reachable candidate), and
 for pushing methods samples feasible pushes, predicts their outcome with the manipulation
-CNABU and lets the action selector choose. A view is executed, rendered, fused and applied
-with the observation CNABU; a push is executed physically and its predicted belief becomes
-the map. Ground truth is recomputed after every push. The episode ends at the budget, when
-the map is 99 % certain, when nothing is feasible, or (ToF methods) at the first fall.
+CNABU and lets the action selector choose (except on the budget's last action, which is a
+view: a push's gain is collected by the views after it). A view is executed, rendered,
+fused and applied with the observation CNABU; a push is executed physically and its
+predicted belief becomes the map. Ground truth is recomputed after every push. The episode
+ends at the budget, when the map is 99 % certain, when nothing is feasible, or (ToF
+methods) at the first fall.
 """
 
 from __future__ import annotations
@@ -267,7 +269,10 @@ def run_episode(
             t_view = time.perf_counter() - t0
             vig_nbv = ep.selector.view_gain(ep.belief, view.position, view.target) if view else 0.0
             pushes, options, chosen, t_push, vig_best = [], [], None, None, None
-            if ep.sampler is not None and certainty < cfg.completion:
+            # A push pays off only through the views after it (VIG_push is the gain of the
+            # best view on the pushed scene), so the budget's last action is always a view.
+            last = k == budget - 1
+            if ep.sampler is not None and certainty < cfg.completion and not last:
                 t1 = time.perf_counter()
                 pushes = ep.sample_pushes()
                 options = ep.selector.evaluate_pushes(ep.belief, pushes)

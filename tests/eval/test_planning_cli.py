@@ -21,14 +21,15 @@ SUMMARY_KEYS = {
 
 def test_run_writes_steps_summary_and_video(tmp_path, capsys):
     out = tmp_path / "ep"
-    args = ["run", "--method", "pomdp-cnabu-informed", "--seed", "200003", "--budget", "2"]
+    args = ["run", "--method", "pomdp-cnabu-informed", "--seed", "200003", "--budget", "3"]
     main(args + ["--out", str(out), "--episode.selector.delta-view", "1e-6", *SMALL])
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     lines = [json.loads(x) for x in (out / "steps.jsonl").read_text().splitlines()]
-    assert len(lines) == 2 and all(STEP_KEYS <= set(s) for s in lines)
+    assert len(lines) == 3 and all(STEP_KEYS <= set(s) for s in lines)
     assert lines[0]["kind"] == "view" and "position" in lines[0] and "target" in lines[0]
     assert lines[1]["kind"] == "push"  # with a tiny Delta_view, any feasible push wins
     assert set(lines[1]["push"]) == {"start", "direction", "length"}
+    assert lines[2]["kind"] == "view"  # no push on the budget's last action
     assert (out / "push_stages_002.png").stat().st_size > 5000
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)

@@ -54,6 +54,7 @@ def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
     log = run_episode(SEED, "pomdp-cnabu-informed", budget=3, config=cfg, env=shelf_env)
     kinds = [s["kind"] for s in log.steps]
     assert kinds[0] == "view"  # nothing to push on the prior belief
+    assert kinds[-1] == "view" and log.steps[-1]["push_selection_s"] is None  # budget's last
     pushes = [s for s in log.steps if s["kind"] == "push"]
     assert pushes, kinds
     p = pushes[0]
