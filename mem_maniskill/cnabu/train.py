@@ -50,7 +50,12 @@ class TrainConfig:
     lr: float = 1e-3
     width: int = 32
     sequence: int = 6
-    """obs: views per training sequence (a random contiguous run of each scene's views)."""
+    """obs: views per training sequence: a random contiguous run of each scene's views, or,
+    when longer than a scene's views, random orders of all of them one after another (views
+    revisited), which trains the recursion for episodes longer than the stored sequences."""
+    init: Path | None = None
+    """Start from these weights (fine-tuning), e.g. assets/weights/cnabu_obs.pt; ignored when
+    resuming from OUT/last.pt."""
     obs_weights: Path | None = None
     """push: observation CNABU that builds the pre-push beliefs (default: classical fusion)."""
     kl_weight: float = 0.2
@@ -82,8 +87,9 @@ class TrainConfig:
             raise ValueError(f"model={self.model!r}: allowed 'obs', 'push'")
 
 
-def _evidence(records: list[SceneRecord], start: list[int], k: int, device: str) -> Evidence:
-    ev = [r.evidence(s + k) for r, s in zip(records, start)]
+def _evidence(records: list[SceneRecord], index: list[int], device: str) -> Evidence:
+    """Evidence of view index[i] of records[i], batched."""
+    ev = [r.evidence(k) for r, k in zip(records, index)]
     return Evidence(
         *(
             torch.cat([getattr(e, f) for e in ev]).to(device)
@@ -112,6 +118,22 @@ def _map_loss(
     return occ_loss + dirichlet_loss(b.lam, sem, kl, class_weight=weight)
 
 
+def view_order(rng: random.Random, num_views: int, length: int) -> list[int]:
+    """`length` view indices of a scene with `num_views` views: a random contiguous run when
+    there are enough, else random permutations of all views, one after another."""
+    if num_views < 1 or length < 1:
+        raise ValueError(f"num_views={num_views}, length={length}: both must be >= 1")
+    if length <= num_views:
+        start = rng.randint(0, num_views - length)
+        return list(range(start, start + length))
+    order: list[int] = []
+    while len(order) < length:
+        perm = list(range(num_views))
+        rng.shuffle(perm)
+        order += perm
+    return order[:length]
+
+
 class ObsTask:
     """Recursive training of the observation CNABU over view sequences."""
 
@@ -134,18 +156,21 @@ class ObsTask:
     def loss(
         self, recs: list[SceneRecord], kl: float, rng: random.Random | None = None, opt=None
     ) -> float:
-        """Mean loss over a recursive run; random sub-sequences when training (rng given)."""
+        """Mean loss over a recursive run; random sequences of `sequence` views when training
+        (rng given), every view once in order otherwise."""
         cfg = self.cfg
-        length = min(r.num_views for r in recs)
-        if rng is not None:
-            length = min(cfg.sequence, length)
-        start = [rng.randint(0, r.num_views - length) if rng else 0 for r in recs]
+        if rng is None:
+            length = min(r.num_views for r in recs)
+            order = [list(range(length)) for _ in recs]
+        else:
+            length = cfg.sequence
+            order = [view_order(rng, r.num_views, length) for r in recs]
         occ = _stack([r.gt_occupancy for r in recs], cfg.device)
         sem = _stack([r.gt_semantics for r in recs], cfg.device, torch.long)
         belief = Belief.prior(self.grid, self.model.cfg.num_classes, len(recs), cfg.device)
         total = 0.0
         for k in range(length):
-            pred = self.model(belief, _evidence(recs, start, k, cfg.device))
+            pred = self.model(belief, _evidence(recs, [o[k] for o in order], cfg.device))
             loss = _map_loss(pred, occ, sem, kl, cfg)
             if opt is not None:
                 _step(opt, loss, self.model)
@@ -166,7 +191,7 @@ class ObsTask:
             learned = Belief.prior(self.grid, self.val_set.num_classes, 1, dev)
             classical = learned.clone()
             for i in range(min(10, r.num_views)):
-                ev = _evidence([r], [0], i, dev)
+                ev = _evidence([r], [i], dev)
                 learned = self.model(learned, ev)
                 classical = update(classical, ev)
             for name, b in (("cnabu", learned), ("classical", classical)):
@@ -326,6 +351,11 @@ def train(cfg: TrainConfig) -> dict:
         history, best, epoch0, stale = ck["history"], ck["best_val"], ck["epoch"] + 1, ck["stale"]
         version, state, gauss = ck["rng"]
         rng.setstate((version, tuple(state), gauss))
+    elif cfg.init is not None:
+        init = load_checkpoint(cfg.init, grid, train_set.num_classes, kind=cfg.model)
+        if init["net"]["width"] != cfg.width:
+            raise ValueError(f"init {cfg.init}: width {init['net']['width']} != width={cfg.width}")
+        model.load_state_dict(init["model"])
     writer = SummaryWriter(str(out / "tb"))
     start_time = time.time()
     for epoch in range(epoch0, cfg.epochs):

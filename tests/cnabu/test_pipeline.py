@@ -1,6 +1,8 @@
 """Tiny end-to-end run on the coarse grid: generate -> train -> resume -> load -> predict."""
 
 import json
+import math
+import random
 
 import pytest
 import torch
@@ -8,7 +10,7 @@ import torch
 from mem_maniskill.cnabu.data import SceneDataset
 from mem_maniskill.cnabu.generate import GenerateConfig, generate
 from mem_maniskill.cnabu.inference import load_observation_updater
-from mem_maniskill.cnabu.train import TrainConfig, load_checkpoint, train
+from mem_maniskill.cnabu.train import TrainConfig, load_checkpoint, train, view_order
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -80,6 +82,34 @@ def test_train_resume_load_predict(tiny_data):
         belief = upd.update(belief, data.records[0].evidence(k))
     assert float(belief.alpha.min()) >= 1 and float(belief.lam.min()) >= 1
     assert belief.semantic_uncertainty().shape == (1, 80, 40)
+
+
+def test_view_order_runs_or_revisits():
+    rng = random.Random(0)
+    run = view_order(rng, 12, 5)
+    assert run == list(range(run[0], run[0] + 5)) and 0 <= run[0] <= 7
+    long = view_order(rng, 4, 10)  # more steps than views: permutations, one after another
+    assert len(long) == 10 and sorted(long[:4]) == sorted(long[4:8]) == [0, 1, 2, 3]
+    assert set(long[8:]) <= {0, 1, 2, 3} and len(set(long[8:])) == 2
+    with pytest.raises(ValueError, match="num_views=0"):
+        view_order(rng, 0, 3)
+
+
+def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
+    root, cfg, _ = tiny_data
+    base = dict(data=cfg.out, val=cfg.out, epochs=1, batch_size=2, width=8, threads=1)
+    # sequences longer than the stored views revisit them; starts from the given weights
+    tuned = TrainConfig(**base, out=root / "tuned", sequence=3 * cfg.views, init=tiny_checkpoint)
+    res = train(tuned)
+    assert len(res["history"]) == 1 and math.isfinite(res["history"][0]["train_loss"])
+    start = load_checkpoint(tiny_checkpoint)["model"]
+    after = load_checkpoint(root / "tuned" / "last.pt")["model"]
+    # AdamW moves every weight by about lr per step from where it started: near, not equal
+    key = next(k for k, v in start.items() if v.is_floating_point() and v.numel() > 100)
+    diff = (after[key].float() - start[key].float()).abs()
+    assert 0 < float(diff.max()) < 0.2
+    with pytest.raises(ValueError, match="width"):
+        train(TrainConfig(**{**base, "width": 16}, out=root / "bad", init=tiny_checkpoint))
 
 
 @pytest.fixture(scope="module")
