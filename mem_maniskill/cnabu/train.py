@@ -60,7 +60,8 @@ class TrainConfig:
     """push: observation CNABU that builds the pre-push beliefs (default: classical fusion)."""
     kl_weight: float = 0.2
     anneal_epochs: int = 5
-    """The KL term ramps from 0 to kl_weight over these epochs."""
+    """The KL term ramps from 0 to kl_weight over these epochs (0: full weight from the start,
+    e.g. when fine-tuning with `init`)."""
     occupied_weight: float = 3.0
     """Weight of occupied voxels in the occupancy loss (they are ~15 % of the grid)."""
     object_weight: float = 3.0
@@ -79,6 +80,8 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "width", "sequence", "patience", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
+        if self.anneal_epochs < 0:
+            raise ValueError(f"anneal_epochs={self.anneal_epochs}: must be >= 0")
         if self.width % 8:
             raise ValueError(f"width={self.width}: must be a multiple of 8")
         if not (self.lr > 0 and math.isfinite(self.lr)):
@@ -359,7 +362,8 @@ def train(cfg: TrainConfig) -> dict:
     writer = SummaryWriter(str(out / "tb"))
     start_time = time.time()
     for epoch in range(epoch0, cfg.epochs):
-        kl = cfg.kl_weight * min(1.0, epoch / max(cfg.anneal_epochs, 1))
+        ramp = min(1.0, epoch / cfg.anneal_epochs) if cfg.anneal_epochs > 0 else 1.0
+        kl = cfg.kl_weight * ramp
         losses = []
         bar = tqdm(task.batches(rng), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
         model.train()

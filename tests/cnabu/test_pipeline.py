@@ -99,9 +99,12 @@ def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
     root, cfg, _ = tiny_data
     base = dict(data=cfg.out, val=cfg.out, epochs=1, batch_size=2, width=8, threads=1)
     # sequences longer than the stored views revisit them; starts from the given weights
-    tuned = TrainConfig(**base, out=root / "tuned", sequence=3 * cfg.views, init=tiny_checkpoint)
+    tuned = TrainConfig(
+        **base, out=root / "tuned", sequence=3 * cfg.views, init=tiny_checkpoint, anneal_epochs=0
+    )
     res = train(tuned)
     assert len(res["history"]) == 1 and math.isfinite(res["history"][0]["train_loss"])
+    assert res["history"][0]["kl"] == tuned.kl_weight  # no ramp
     start = load_checkpoint(tiny_checkpoint)["model"]
     after = load_checkpoint(root / "tuned" / "last.pt")["model"]
     # AdamW moves every weight by about lr per step from where it started: near, not equal
