@@ -155,12 +155,14 @@ def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | Non
     table: dict = {}
     heavy_table: dict = {}
     curves: dict = {}
+    per_scene: dict = {}  # the final numbers of every finished episode, by method and seed
     for m in methods:
         runs = [out / m / str(s) for s in seeds if (out / m / str(s) / "summary.json").is_file()]
         if not runs:
             continue
         sums = [json.loads((r / "summary.json").read_text()) for r in runs]
         table[m] = _row(sums)
+        per_scene[m] = {str(x["seed"]): {k: x[k] for k in _SCENE_KEYS} for x in sums}
         hs = [x for x in sums if x["seed"] in heavy]
         if hs:
             heavy_table[m] = _row(hs)
@@ -168,7 +170,6 @@ def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | Non
             [json.loads(line) for line in (r / "steps.jsonl").read_text().splitlines()]
             for r in runs
         ]
-    per_scene = {m: _per_scene(out, m, seeds) for m in table}
     paired = {
         "all": paired_differences(per_scene, methods, seeds),
         "occlusion_heavy": paired_differences(per_scene, methods, heavy),
@@ -205,17 +206,6 @@ def _row(sums: list[dict]) -> dict:
 
 
 _SCENE_KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes", "collision")
-
-
-def _per_scene(out: Path, method: str, seeds: list[int]) -> dict[str, dict]:
-    """The final numbers of each finished episode of `method`, by seed."""
-    rows = {}
-    for s in seeds:
-        f = out / method / str(s) / "summary.json"
-        if f.is_file():
-            summary = json.loads(f.read_text())
-            rows[str(s)] = {k: summary[k] for k in _SCENE_KEYS}
-    return rows
 
 
 def paired_differences(per_scene: dict, methods, seeds: list[int]) -> dict[str, dict]:
