@@ -32,10 +32,10 @@ def _fast(**selector) -> EpisodeConfig:
 
 @pytest.mark.parametrize("method", list(METHODS))
 def test_each_method_runs_a_few_steps(shelf_env, method):
-    log = run_episode(SEED, method, budget=2, config=_fast(), env=shelf_env)
-    assert [s["step"] for s in log.steps] == [1, 2]
+    log = run_episode(SEED, method, budget=3, config=_fast(), env=shelf_env)
+    assert [s["step"] for s in log.steps] == [1, 2, 3]
     s = log.summary
-    assert s["method"] == method and s["steps"] == 2 and s["terminated"] == "budget"
+    assert s["method"] == method and s["steps"] == 3 and s["terminated"] == "budget"
     assert 0.3 < s["final_occ_miou"] <= 1 and 0.05 < s["final_sem_miou"] <= 1
     assert s["iteration_s"] >= s["view_selection_s"] > 0
     for step in log.steps:
@@ -44,7 +44,9 @@ def test_each_method_runs_a_few_steps(shelf_env, method):
     if METHODS[method].pushes == "none":
         assert s["push_selection_s"] is None and s["num_pushes"] == 0
     else:
-        assert s["push_selection_s"] is not None
+        # pushes are sampled on the belief of a real view (step 2), never on the last action
+        assert log.steps[1]["push_selection_s"] is not None
+        assert log.steps[-1]["push_selection_s"] is None and log.steps[-1]["kind"] == "view"
     # views are informative: the map gets better than the prior's
     assert log.steps[-1]["sem_miou"] > 0.1
 
