@@ -143,7 +143,7 @@ def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict
     return {s: cache[s] for s in seeds}
 
 
-_KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes")
+_KEYS = ("final_occ_miou", "final_sem_miou", "final_sem_miou_gt", "displacement_m", "num_pushes")
 _TIMES = ("view_selection_s", "push_selection_s", "iteration_s")
 
 
@@ -199,7 +199,7 @@ def aggregate(out: Path, methods, seeds: list[int], episode: EpisodeConfig | Non
 def _row(sums: list[dict]) -> dict:
     row: dict = {"episodes": len(sums), "seeds": [s["seed"] for s in sums]}
     for k in _KEYS + _TIMES:
-        v = [s[k] for s in sums if s[k] is not None]
+        v = [s[k] for s in sums if s.get(k) is not None]  # sem_miou_gt: newer summaries
         row[k] = [round(float(np.mean(v)), 4), round(float(np.std(v)), 4)] if v else None
     row["collision_pct"] = round(100 * float(np.mean([s["collision"] for s in sums])), 1)
     return row
@@ -262,12 +262,15 @@ def _fmt(v) -> str:
 
 def _markdown(table: dict) -> str:
     head = (
-        "| Method | Occ. mIoU | Sem. mIoU | Displacement [m] | NumPush | Collisions [%] | "
-        "View sel. [s] | Push sel. [s] | Iteration [s] | Episodes |\n" + "|---" * 10 + "|\n"
+        "| Method | Occ. mIoU | Sem. mIoU | Sem. mIoU (GT classes) | Displacement [m] | NumPush | "
+        "Collisions [%] | View sel. [s] | Push sel. [s] | Iteration [s] | Episodes |\n"
+        + "|---" * 11
+        + "|\n"
     )
     rows = [
         f"| {m} | {_fmt(r['final_occ_miou'])} | {_fmt(r['final_sem_miou'])} | "
-        f"{_fmt(r['displacement_m'])} | {_fmt(r['num_pushes'])} | {r['collision_pct']:.1f} | "
+        f"{_fmt(r['final_sem_miou_gt'])} | {_fmt(r['displacement_m'])} | "
+        f"{_fmt(r['num_pushes'])} | {r['collision_pct']:.1f} | "
         f"{_fmt(r['view_selection_s'])} | {_fmt(r['push_selection_s'])} | "
         f"{_fmt(r['iteration_s'])} | {r['episodes']} |"
         for m, r in table.items()

@@ -1,6 +1,15 @@
-"""Map quality: occupancy mIoU, semantic mIoU and expected calibration error (ECE)."""
+"""Map quality: occupancy mIoU, semantic mIoU and expected calibration error (ECE).
+
+The semantic mIoU of one scene averages over the classes present in the prediction or the
+ground truth (`sem_miou`): a single stray cell of a class the scene does not contain adds a
+class with IoU 0, which moves a 9-class scene by about 0.1. `sem_miou_gt` averages over the
+ground truth's classes only (stray cells still count, as errors in the union of the class
+they belong to), so it measures how well the scene's objects are mapped without that jump.
+"""
 
 from __future__ import annotations
+
+from typing import Literal
 
 import torch
 
@@ -8,8 +17,16 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.ground_truth import GroundTruth
 
 
-def miou(pred: torch.Tensor, target: torch.Tensor, num_classes: int) -> float:
-    """Mean IoU over the classes present in the prediction or the target."""
+def miou(
+    pred: torch.Tensor,
+    target: torch.Tensor,
+    num_classes: int,
+    classes: Literal["present", "target"] = "present",
+) -> float:
+    """Mean IoU over the classes present in the prediction or the target (`present`), or
+    over those of the target only (`target`)."""
+    if classes not in ("present", "target"):
+        raise ValueError(f"classes={classes!r}: allowed 'present', 'target'")
     if pred.shape != target.shape:
         raise ValueError(f"pred shape {tuple(pred.shape)} != target {tuple(target.shape)}")
     p, t = pred.reshape(-1).long(), target.reshape(-1).long()
@@ -17,7 +34,7 @@ def miou(pred: torch.Tensor, target: torch.Tensor, num_classes: int) -> float:
     conf = torch.bincount(idx, minlength=num_classes * num_classes).view(num_classes, num_classes)
     inter = conf.diag().double()
     union = conf.sum(0).double() + conf.sum(1).double() - inter
-    present = union > 0
+    present = union > 0 if classes == "present" else conf.sum(1) > 0
     return float((inter[present] / union[present]).mean()) if present.any() else 1.0
 
 
@@ -32,7 +49,8 @@ def ece(confidence: torch.Tensor, correct: torch.Tensor, bins: int = 10) -> floa
 
 
 def map_metrics(belief: Belief, gt: GroundTruth, index: int = 0) -> dict[str, float]:
-    """`occ_miou`, `sem_miou`, `occ_ece`, `sem_ece` of environment `index` of a batched belief."""
+    """`occ_miou`, `sem_miou`, `sem_miou_gt`, `occ_ece`, `sem_ece` of environment `index` of a
+    batched belief."""
     p_occ = belief.occupancy_prob()[index]
     occ_pred = belief.occupancy_map()[index]
     occ_gt = gt.occupancy.to(occ_pred.device)
@@ -43,6 +61,7 @@ def map_metrics(belief: Belief, gt: GroundTruth, index: int = 0) -> dict[str, fl
     return {
         "occ_miou": miou(occ_pred, occ_gt, 2),
         "sem_miou": miou(sem_pred, sem_gt, belief.num_classes),
+        "sem_miou_gt": miou(sem_pred, sem_gt, belief.num_classes, "target"),
         "occ_ece": ece(conf_occ, occ_pred == occ_gt),
         "sem_ece": ece(probs.max(dim=0).values, sem_pred == sem_gt),
     }

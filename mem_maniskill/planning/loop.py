@@ -363,6 +363,7 @@ def summarize(log: EpisodeLog, reason: str) -> dict:
         "terminated": reason,
         "final_occ_miou": last.get("occ_miou"),
         "final_sem_miou": last.get("sem_miou"),
+        "final_sem_miou_gt": last.get("sem_miou_gt"),
         "final_occ_ece": last.get("occ_ece"),
         "final_sem_ece": last.get("sem_ece"),
         "displacement_m": last.get("displacement_m", 0.0),

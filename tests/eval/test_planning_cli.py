@@ -10,11 +10,13 @@ from mem_maniskill.planning.loop import EpisodeConfig
 
 SMALL = ["--episode.camera-width", "160", "--episode.camera-height", "120"]
 STEP_KEYS = {
-    "step", "kind", "vig_nbv", "vig_push", "occ_miou", "sem_miou", "displacement_m", "events",
+    "step", "kind", "vig_nbv", "vig_push", "occ_miou", "sem_miou", "sem_miou_gt", "displacement_m",
+    "events",
     "view_selection_s", "push_selection_s", "iteration_s",
 }  # fmt: skip
 SUMMARY_KEYS = {
-    "final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes", "collision",
+    "final_occ_miou", "final_sem_miou", "final_sem_miou_gt", "displacement_m", "num_pushes",
+    "collision",
     "view_selection_s", "push_selection_s", "iteration_s",
 }  # fmt: skip
 
@@ -34,6 +36,8 @@ def test_run_writes_steps_summary_and_video(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert SUMMARY_KEYS <= set(summary)
     assert summary["final_sem_miou"] == lines[-1]["sem_miou"] == printed["final_sem_miou"]
+    # dropping classes the scene lacks (IoU 0) from the mean can only raise it
+    assert all(s["sem_miou_gt"] >= s["sem_miou"] for s in lines)
     assert summary["config"]["episode"]["selector"]["delta_view"] == 1e-6
     assert (out / "rollout.mp4").stat().st_size > 10_000
 
@@ -57,6 +61,7 @@ def test_eval_planning_aggregates_and_resumes(tmp_path):
     assert row["episodes"] == 2 and row["seeds"] == [200001, 200002]
     mean, std = row["final_sem_miou"]
     assert 0.05 < mean <= 1 and std >= 0
+    assert row["final_sem_miou_gt"][0] >= mean
     assert row["num_pushes"] == [0.0, 0.0] and row["collision_pct"] == 0.0
     assert "| random-view |" in (tmp_path / "results.md").read_text()
     hidden = result["hidden_fraction"]

@@ -110,3 +110,16 @@ def test_miou_and_ece_on_hand_made_cases():
     assert ece(conf, torch.tensor([False, False, False, False])) == pytest.approx(0.95)
     with pytest.raises(ValueError, match="shape"):
         miou(p, t[:3], 3)
+
+
+def test_gt_class_miou_ignores_a_stray_class_but_counts_its_cells():
+    t = torch.tensor([0] * 8 + [1] * 4)
+    p = t.clone()
+    p[0] = 2  # one background cell labelled with a class the scene does not contain
+    # present classes: 0 (I=7, U=8), 1 (1.0), 2 (I=0, U=1) -> the stray cell costs a third
+    assert miou(p, t, 3) == pytest.approx((7 / 8 + 1 + 0) / 3)
+    # ground-truth classes: the stray cell is still a miss of class 0
+    assert miou(p, t, 3, "target") == pytest.approx((7 / 8 + 1) / 2)
+    assert miou(t, t, 3, "target") == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="classes='all'"):
+        miou(p, t, 3, "all")
