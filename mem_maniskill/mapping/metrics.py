@@ -2,7 +2,7 @@
 
 The semantic mIoU of one scene averages over the classes present in the prediction or the
 ground truth (`sem_miou`): a single stray cell of a class the scene does not contain adds a
-class with IoU 0, which moves a 9-class scene by about 0.1. `sem_miou_gt` averages over the
+class with IoU 0, which lowers a 9-class scene by about 0.07. `sem_miou_gt` averages over the
 ground truth's classes only (stray cells still count, as errors in the union of the class
 they belong to), so it measures how well the scene's objects are mapped without that jump.
 """
