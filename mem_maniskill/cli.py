@@ -139,7 +139,7 @@ def eval_push_model(cfg: EvalPushConfig) -> None:
         print(
             f"seeds {result['seeds']}: {result['pushes']} pushes, {result['collisions']} collisions"
         )
-        for name in ("push_model", "prior"):
+        for name in ("push_model", "rigid", "prior"):
             r = result[name]
             print(
                 f"  {name:10s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "

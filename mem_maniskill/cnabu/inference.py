@@ -17,6 +17,7 @@ from mem_maniskill.cnabu.train import load_checkpoint
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.push_prior import rigid_push
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
 
@@ -110,7 +111,8 @@ class PushPredictor:
             self.grid,
         )
         b = belief.to(self.device)
-        return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device))
+        rigid = rigid_push(b, swept, self.grid) if self.model.cfg.base == "rigid" else None
+        return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device), rigid)
 
 
 def load_push_predictor(

@@ -4,7 +4,9 @@
 ObservationCNABU: previous belief + new view evidence -> posterior Beta per voxel and
 Dirichlet per cell, including voxels the view did not see (map completion).
 PushCNABU: belief + push (swept footprint, start, end, direction) -> post-push belief and a
-per-cell P(changed) that blends the prediction with the prior.
+per-cell P(changed); either a correction on top of the rigid push prediction
+(`mapping.push_prior`, base "rigid") or a free prediction blended with the prior by P(changed)
+(base "prior", the first shipped model).
 All parameters are 1 + softplus(.), so every evidence is >= 1 by construction.
 """
 
@@ -31,6 +33,9 @@ class NetConfig:
     width: int = 48
     """Channels of the first U-Net level (doubled per level)."""
     levels: int = 3
+    base: str = "prior"
+    """PushCNABU only: "rigid" (correction on top of `rigid_push`) or "prior" (prediction
+    blended with the pre-push belief by P(changed)); checkpoints without it are "prior"."""
 
 
 def belief_features(belief: Belief) -> torch.Tensor:
@@ -157,20 +162,39 @@ def push_maps(
 class PushCNABU(nn.Module):
     """Learned manipulation update: (belief, push) -> post-push belief and P(changed) per cell.
 
-    The prediction is blended with the prior by P(changed): cells the push leaves alone keep
-    their belief exactly.
+    base "rigid": sees the belief, the rigid prediction and the push, and predicts a correction
+    of the rigid prediction's parameters (zero-initialised head: it starts as exactly
+    `rigid_push`); P(changed) is a trained side output. base "prior": the prediction is blended
+    with the pre-push belief by P(changed), so cells the push leaves alone keep their belief.
     """
 
     def __init__(self, cfg: NetConfig):
         super().__init__()
+        if cfg.base not in ("prior", "rigid"):
+            raise ValueError(f"base={cfg.base!r}: allowed 'prior', 'rigid'")
         self.cfg = cfg
-        feat = 2 * cfg.height_bins + cfg.num_classes + 1 + 5
+        belief_feat = 2 * cfg.height_bins + cfg.num_classes + 1
+        feat = (2 if cfg.base == "rigid" else 1) * belief_feat + 5
         self.net = UNet2D(feat, 2 * cfg.height_bins + cfg.num_classes + 1, cfg.width, cfg.levels)
+        if cfg.base == "rigid":
+            nn.init.zeros_(self.net.head.weight)
+            nn.init.zeros_(self.net.head.bias)
 
-    def forward(self, belief: Belief, maps: torch.Tensor) -> tuple[Belief, torch.Tensor]:
-        """maps [B, 5, X, Y] from `push_maps` -> (blended belief, P(changed) [B, X, Y])."""
+    def forward(
+        self, belief: Belief, maps: torch.Tensor, rigid: Belief | None = None
+    ) -> tuple[Belief, torch.Tensor]:
+        """maps [B, 5, X, Y] from `push_maps`, rigid: `rigid_push` of the belief (base "rigid")
+        -> (post-push belief, P(changed) [B, X, Y])."""
+        z = self.cfg.height_bins
+        if self.cfg.base == "rigid":
+            if rigid is None:
+                raise ValueError("a base='rigid' PushCNABU needs the rigid prediction (rigid=)")
+            x = torch.cat([belief_features(belief), belief_features(rigid), maps], dim=1)
+            out = self.net(x)
+            pred = params_to_belief(belief_params(rigid) + out[:, :-1], z)
+            return pred, torch.sigmoid(out[:, -1])
         out = self.net(torch.cat([belief_features(belief), maps], dim=1))
-        pred = params_to_belief(out[:, :-1], self.cfg.height_bins)
+        pred = params_to_belief(out[:, :-1], z)
         p = torch.sigmoid(out[:, -1])
         p3 = p[..., None]
         blended = Belief(

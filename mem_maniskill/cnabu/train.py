@@ -32,6 +32,7 @@ from mem_maniskill.mapping.fusion import Evidence, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
+from mem_maniskill.mapping.push_prior import rigid_push
 
 CHECKPOINT_VERSION = 1
 
@@ -68,8 +69,15 @@ class TrainConfig:
     """Weight of object cells (vs background, ~60 % of the map) in the semantic loss."""
     changed_weight: float = 3.0
     """push: weight of changed cells in the P(changed) loss."""
+    push_base: Literal["rigid", "prior"] = "rigid"
+    """push: "rigid" learns a correction of the rigid push prediction (`mapping.push_prior`);
+    "prior" predicts freely and blends with the pre-push belief (the first shipped model)."""
+    select: Literal["val_loss", "sem_miou"] = "val_loss"
+    """What makes a checkpoint the best one (and what early stopping waits for): the lowest
+    validation loss, or the highest validation semantic mIoU of the model (push: after the
+    push). The evidential loss keeps falling while the push model's mIoU peaks early."""
     patience: int = 4
-    """Stop after this many epochs without a better validation loss."""
+    """Stop after this many epochs without a better `select` value."""
     resume: bool = False
     """Continue from OUT/last.pt."""
     seed: int = 0
@@ -88,6 +96,10 @@ class TrainConfig:
             raise ValueError(f"lr={self.lr}: must be a positive number")
         if self.model not in ("obs", "push"):
             raise ValueError(f"model={self.model!r}: allowed 'obs', 'push'")
+        if self.select not in ("val_loss", "sem_miou"):
+            raise ValueError(f"select={self.select!r}: allowed 'val_loss', 'sem_miou'")
+        if self.push_base not in ("rigid", "prior"):
+            raise ValueError(f"push_base={self.push_base!r}: allowed 'rigid', 'prior'")
 
 
 def _evidence(records: list[SceneRecord], index: list[int], device: str) -> Evidence:
@@ -141,6 +153,7 @@ class ObsTask:
     """Recursive training of the observation CNABU over view sequences."""
 
     kind = "obs"
+    model_key = "cnabu"
 
     def __init__(self, cfg: TrainConfig, train_set: SceneDataset, val_set: SceneDataset):
         self.cfg, self.train_set, self.val_set, self.grid = cfg, train_set, val_set, train_set.grid
@@ -210,12 +223,15 @@ class PushSample:
     occ_after: torch.Tensor
     sem_after: torch.Tensor
     changed: torch.Tensor
+    rigid: Belief
+    """`rigid_push` of the belief: the no-learning prediction (and base "rigid"'s input)."""
 
 
 class PushTask:
     """Training of the manipulation CNABU on (belief after the views, push) -> scene after."""
 
     kind = "push"
+    model_key = "push_model"
 
     def __init__(self, cfg: TrainConfig, train_set: SceneDataset, val_set: SceneDataset):
         from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
@@ -233,7 +249,10 @@ class PushTask:
         if not self.train_samples or not self.val_samples:
             raise ValueError("push training needs datasets generated with --pushes 1")
         net = NetConfig(
-            height_bins=self.grid.shape[2], num_classes=train_set.num_classes, width=cfg.width
+            height_bins=self.grid.shape[2],
+            num_classes=train_set.num_classes,
+            width=cfg.width,
+            base=cfg.push_base,
         )
         self.model = PushCNABU(net).to(cfg.device)
 
@@ -254,7 +273,8 @@ class PushTask:
             belief = Belief.prior(self.grid, data.num_classes)
             for k in range(r.num_views):
                 belief = updater.update(belief, r.evidence(k)).to("cpu")
-            out.append(PushSample(belief, maps, occ_after, sem_after, changed))
+            rigid = rigid_push(belief, p.swept, self.grid)
+            out.append(PushSample(belief, maps, occ_after, sem_after, changed, rigid))
         return out
 
     def batches(self, rng: random.Random) -> list[list[PushSample]]:
@@ -266,14 +286,18 @@ class PushTask:
 
     def _forward(self, batch: list[PushSample]):
         dev = self.cfg.device
-        belief = Belief(
-            *(
-                torch.cat([getattr(s.belief, f) for s in batch]).to(dev)
-                for f in ("alpha", "beta", "lam")
+
+        def cat(beliefs: list[Belief]) -> Belief:
+            return Belief(
+                *(
+                    torch.cat([getattr(b, f) for b in beliefs]).to(dev)
+                    for f in ("alpha", "beta", "lam")
+                )
             )
-        )
+
         maps = torch.stack([s.maps for s in batch]).to(dev)
-        return self.model(belief, maps)
+        rigid = cat([s.rigid for s in batch]) if self.model.cfg.base == "rigid" else None
+        return self.model(cat([s.belief for s in batch]), maps, rigid)
 
     def loss(self, batch: list[PushSample], kl: float, rng=None, opt=None) -> float:
         dev = self.cfg.device
@@ -294,12 +318,17 @@ class PushTask:
 
     @torch.no_grad()
     def metrics(self) -> dict:
-        """Post-push metrics of the push model and of the 'nothing moved' prior."""
+        """Post-push metrics of the push model, the rigid prediction and the 'nothing moved'
+        prior."""
         sums: dict[str, float] = {}
         for s in self.val_samples:
             pred, _ = self._forward([s])
             gt = GroundTruth(s.occ_after, s.sem_after, None)
-            for name, b in (("push_model", pred.to("cpu")), ("prior", s.belief)):
+            for name, b in (
+                ("push_model", pred.to("cpu")),
+                ("rigid", s.rigid),
+                ("prior", s.belief),
+            ):
                 for m, v in map_metrics(b, gt).items():
                     sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_samples)
         return sums
@@ -388,13 +417,15 @@ def train(cfg: TrainConfig) -> dict:
         for k, v in row.items():
             if k != "epoch":
                 writer.add_scalar(k, v, epoch + 1)
-        improved = val_loss < best
-        best, stale = (val_loss, 0) if improved else (best, stale + 1)
+        # Lower is better: the loss, or the negated mIoU.
+        score = val_loss if cfg.select == "val_loss" else -metrics[f"{task.model_key}/sem_miou"]
+        improved = score < best
+        best, stale = (score, 0) if improved else (best, stale + 1)
         extra = {
             "optimizer": opt.state_dict(),
             "epoch": epoch,
             "history": history,
-            "best_val": best,
+            "best_val": best,  # of `select`: the loss, or minus the mIoU
             "stale": stale,
             "train_config": _jsonable(cfg),
             "rng": _rng_state(rng),

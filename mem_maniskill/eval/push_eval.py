@@ -1,9 +1,10 @@
-"""`mem eval-push-model`: the manipulation CNABU against the 'nothing moved' prior.
+"""`mem eval-push-model`: the manipulation CNABU against two no-learning predictions.
 
 For each test scene: build the belief from a few views (observation CNABU, or classical
 fusion when its weights are missing), then execute random feasible pushes physically; after
-each, compare the push model's predicted belief and the unchanged pre-push belief with the
-exact post-push ground truth.
+each, compare with the exact post-push ground truth the push model's predicted belief, the
+rigid push prediction (`mapping.push_prior.rigid_push`, objects in the tool's path move with
+it) and the unchanged pre-push belief ("nothing moved", `prior`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
+from mem_maniskill.mapping.push_prior import rigid_push
 
 
 @dataclass
@@ -52,7 +54,7 @@ class EvalPushConfig:
 
 
 def eval_push_model(cfg: EvalPushConfig) -> dict:
-    """Returns {push_model: metrics, prior: metrics, pushes, collisions, ms_per_prediction}."""
+    """Returns {push_model, rigid, prior: metrics; pushes, collisions, ms_per_prediction}."""
     if cfg.pushes < 1 or cfg.views < 1:
         raise ValueError(f"pushes={cfg.pushes}, views={cfg.views}: both must be >= 1")
     predictor = load_push_predictor(cfg.weights, cfg.device)
@@ -66,14 +68,14 @@ def eval_push_model(cfg: EvalPushConfig) -> dict:
     env = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
     u = env.unwrapped
     gen = GenerateConfig(views=cfg.views, max_tries=max(60, 5 * cfg.views))
-    sums = {"push_model": {}, "prior": {}}
+    sums = {"push_model": {}, "rigid": {}, "prior": {}}
     count, collisions, ms = 0, 0, 0.0
     for seed in tqdm(parse_seeds(cfg.seeds), desc="eval-push-model", unit="scene"):
         env.reset(seed=seed)
         belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
         for _, ev in observed_views(u, seed, gen, grid, cfg.device):
             belief = updater.update(belief, ev)
-        prior, predicted = belief, belief
+        prior, predicted, rigid = belief, belief, belief
         rng = np.random.RandomState(seed + 104729)
         for _ in range(cfg.pushes):
             rec = random_push(u, rng, cfg.push_tries, grid)
@@ -82,12 +84,13 @@ def eval_push_model(cfg: EvalPushConfig) -> dict:
             t0 = time.perf_counter()
             predicted, _ = predictor.predict(predicted, rec.swept)
             ms += 1000 * (time.perf_counter() - t0)
+            rigid = rigid_push(rigid, rec.swept, grid)
             gt = GroundTruth(
                 torch.from_numpy(rec.gt_occupancy_after),
                 torch.from_numpy(rec.gt_semantics_after.astype("int64")),
                 None,
             )
-            for name, b in (("push_model", predicted), ("prior", prior)):
+            for name, b in (("push_model", predicted), ("rigid", rigid), ("prior", prior)):
                 for k, v in map_metrics(b.to("cpu"), gt).items():
                     sums[name][k] = sums[name].get(k, 0.0) + v
             count += 1

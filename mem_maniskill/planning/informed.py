@@ -27,8 +27,9 @@ from typing import Literal
 import numpy as np
 from scipy import ndimage
 
-from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
+from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.topdown import object_instances, top_down_maps
 from mem_maniskill.planning.pushes import Push
 
 
@@ -115,37 +116,6 @@ class InformedStages:
     sectors: list[Sector] = field(default_factory=list)
     candidates: list[Push] = field(default_factory=list)
     feasible: list[Push] = field(default_factory=list)
-
-
-# ------------------------------------------------------------------ maps
-def top_down_maps(belief: Belief, index: int = 0) -> dict[str, np.ndarray]:
-    """[X, Y] maps: occupancy (column max), u_o (column max, / prior var), u_s, labels."""
-    p = belief.occupancy_prob()[index].amax(dim=-1)
-    uo = belief.occupancy_uncertainty()[index].amax(dim=-1) / PRIOR_VARIANCE
-    return {
-        "occupancy": p.cpu().numpy().astype(np.float64),
-        "u_o": uo.clamp(0, 1).cpu().numpy().astype(np.float64),
-        "u_s": belief.semantic_uncertainty()[index].cpu().numpy().astype(np.float64),
-        "labels": belief.semantic_map()[index].cpu().numpy(),
-    }
-
-
-def object_instances(maps: dict[str, np.ndarray], cfg: InformedPushConfig) -> np.ndarray:
-    """[X, Y] int: connected regions of one non-background label in occupied cells (0 = none)."""
-    occupied = maps["occupancy"] > cfg.occupied_threshold
-    labels = maps["labels"]
-    out = np.zeros(labels.shape, dtype=np.int64)
-    n = 0
-    for c in np.unique(labels[occupied]):
-        if c == 0:
-            continue
-        regions, count = ndimage.label(occupied & (labels == c))
-        for r in range(1, count + 1):
-            cells = regions == r
-            if cells.sum() >= cfg.min_instance_cells:
-                n += 1
-                out[cells] = n
-    return out
 
 
 # ------------------------------------------------------------------ stage 1
@@ -344,7 +314,7 @@ class InformedPushSampler:
         cfg, g = self.cfg, self.grid
         maps = top_down_maps(belief, index)
         u, dist, targets = target_locations(maps, g, cfg)
-        inst = object_instances(maps, cfg)
+        inst = object_instances(maps, cfg.occupied_threshold, cfg.min_instance_cells)
         st = InformedStages(u, dist, targets, inst)
         self.stages = st
         for t in targets:

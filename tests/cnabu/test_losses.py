@@ -1,5 +1,6 @@
 """Evidential losses on hand-made cases, and network output contracts."""
 
+import pytest
 import torch
 
 from mem_maniskill.cnabu.losses import beta_loss, dirichlet_loss, kl_to_uniform
@@ -69,7 +70,7 @@ def test_push_model_keeps_unchanged_cells_and_outputs_probabilities():
     assert maps.shape == (5, 80, 40)
     swept = maps[0] > 0
     assert swept[40, 10] and not swept[10, 10]  # x = 0.005, y = 0.805 is on the stroke
-    model = PushCNABU(NetConfig(width=8))
+    model = PushCNABU(NetConfig(width=8, base="prior"))
     belief = Belief(
         1 + 5 * torch.rand(1, 80, 40, 26),
         1 + 5 * torch.rand(1, 80, 40, 26),
@@ -90,3 +91,30 @@ def test_push_model_keeps_unchanged_cells_and_outputs_probabilities():
     assert float(p0.max()) < 1e-9 and float(p1.min()) > 1 - 1e-9
     assert torch.allclose(kept.alpha, belief.alpha) and torch.allclose(kept.lam, belief.lam)
     assert not torch.allclose(moved.alpha, belief.alpha)
+
+
+def test_rigid_base_push_model_starts_as_the_rigid_prediction():
+    from mem_maniskill.cnabu.networks import PushCNABU, push_maps
+
+    torch.manual_seed(0)
+    grid = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+    maps = push_maps(torch.tensor([0.0, 0.75]), torch.tensor([0.0, 0.9]), 0.09, (0.0, 0.07), grid)
+    belief, rigid = (
+        Belief(
+            1 + 5 * torch.rand(1, 80, 40, 26),
+            1 + 5 * torch.rand(1, 80, 40, 26),
+            1 + 5 * torch.rand(1, 15, 80, 40),
+        )
+        for _ in range(2)
+    )
+    model = PushCNABU(NetConfig(width=8, base="rigid"))
+    with torch.no_grad():
+        out, p = model(belief, maps[None], rigid)
+    # Zero-initialised correction: exactly the rigid prediction (up to softplus round trips).
+    assert torch.allclose(out.alpha, rigid.alpha, rtol=1e-4)
+    assert torch.allclose(out.lam, rigid.lam, rtol=1e-4)
+    assert p.shape == (1, 80, 40)
+    with pytest.raises(ValueError, match="rigid prediction"):
+        model(belief, maps[None])
+    with pytest.raises(ValueError, match="base='none'.*allowed 'prior', 'rigid'"):
+        PushCNABU(NetConfig(width=8, base="none"))

@@ -113,6 +113,10 @@ def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
     assert 0 < float(diff.max()) < 0.2
     with pytest.raises(ValueError, match="width"):
         train(TrainConfig(**{**base, "width": 16}, out=root / "bad", init=tiny_checkpoint))
+    with pytest.raises(ValueError, match="select='loss': allowed 'val_loss', 'sem_miou'"):
+        TrainConfig(select="loss").validate()
+    with pytest.raises(ValueError, match="push_base='none': allowed 'rigid', 'prior'"):
+        TrainConfig(push_base="none").validate()
 
 
 @pytest.fixture(scope="module")
@@ -176,14 +180,21 @@ def test_push_data_train_predict(tmp_path):
             data=cfg.out,
             val=cfg.out,
             out=tmp_path / "run",
-            epochs=1,
+            epochs=2,
             batch_size=1,
             width=8,
             threads=1,
+            select="sem_miou",
+            patience=5,
         )
     )
-    assert "push_model/sem_miou" in res["history"][0] and "prior/sem_miou" in res["history"][0]
-    pred, p_changed = load_push_predictor(tmp_path / "run" / "best.pt").predict(
+    hist = res["history"]
+    assert {"push_model/sem_miou", "rigid/sem_miou", "prior/sem_miou"} <= set(hist[0])
+    # The best checkpoint is the epoch of the highest validation semantic mIoU.
+    assert res["best_val"] == pytest.approx(-max(h["push_model/sem_miou"] for h in hist))
+    predictor = load_push_predictor(tmp_path / "run" / "best.pt")
+    assert predictor.model.cfg.base == "rigid"  # the default push_base
+    pred, p_changed = predictor.predict(
         Belief.prior(GridSpec.from_dict(manifest["grid"]), 15), p.swept
     )
     assert p_changed.shape == (1, 80, 40) and float(pred.beta.min()) >= 1

@@ -7,13 +7,12 @@ import pytest
 
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.topdown import object_instances, top_down_maps
 from mem_maniskill.planning.informed import (
     InformedPushConfig,
     InformedPushSampler,
-    object_instances,
     pushing_sectors,
     target_locations,
-    top_down_maps,
 )
 
 GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))  # 1 cm cells, x -0.4..0.4, y 0.7..1.1
@@ -59,7 +58,7 @@ def test_targets_lie_in_the_unknown_region_and_keep_their_distance():
 
 
 def test_instances_are_connected_regions_of_one_label():
-    inst = object_instances(top_down_maps(_scene()), InformedPushConfig())
+    inst = object_instances(top_down_maps(_scene()))
     assert len(np.unique(inst)) == 3  # background + two boxes
     assert inst[45, 8] > 0 and inst[10, 30] > 0 and inst[45, 8] != inst[10, 30]
     assert inst[45, 20] == 0  # the unknown patch is no object
@@ -90,7 +89,7 @@ def test_sectors_avoid_the_wall_and_other_objects():
     b = _scene()
     _box(b, 0.12, 0.2, 0.75, 0.81, 7)  # a neighbour right of the front box
     maps = top_down_maps(b)
-    inst = object_instances(maps, InformedPushConfig())
+    inst = object_instances(maps)
     sectors = pushing_sectors(inst[45, 8], maps, inst, GRID, InformedPushConfig())
     best = sectors[0]
     mid = (best.angles[0] + best.angles[1]) / 2
