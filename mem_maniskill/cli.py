@@ -15,6 +15,7 @@ from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig
 from mem_maniskill.eval.push_eval import EvalPushConfig
+from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
 
 
@@ -161,6 +162,30 @@ def eval_planning(cfg: EvalPlanningConfig) -> None:
     print((cfg.out / "results.md").read_text())
 
 
+def eval_reveal(cfg: EvalRevealConfig) -> None:
+    from mem_maniskill.eval.reveal_eval import eval_reveal as run
+
+    result = run(cfg)
+    for seed, r in result["scenes"].items():
+        if result["mode"] == "replay":
+            print(f"{seed}: hidden fraction {r['hidden']} after {len(r['pushes'])} pushes")
+        else:
+            best = r["best"]
+            tail = (
+                "no feasible push"
+                if best is None
+                else (
+                    f"best {best['delta']:+.4f} ({best['deg']:.0f} deg, {best['length']} m), "
+                    f"mean {r['mean_delta']:+.4f}"
+                )
+            )
+            print(
+                f"{seed}: hidden {r['hidden_before']:.4f}, {r['feasible']}/{r['candidates']} "
+                f"feasible, {tail}"
+            )
+    print(json.dumps({k: v for k, v in result.items() if k != "scenes"}))
+
+
 COMMANDS = {
     "scene": (SceneConfig, scene),
     "demo": (DemoConfig, demo),
@@ -168,6 +193,7 @@ COMMANDS = {
     "train-cnabu": (TrainConfig, train_cnabu),
     "eval-belief": (EvalBeliefConfig, eval_belief),
     "eval-push-model": (EvalPushConfig, eval_push_model),
+    "eval-reveal": (EvalRevealConfig, eval_reveal),
     "run": (RunConfig, run),
     "eval-planning": (EvalPlanningConfig, eval_planning),
     "bench": (BenchConfig, bench),

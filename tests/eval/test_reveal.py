@@ -1,0 +1,67 @@
+"""`mem eval-reveal`: privileged pushes and replayed ones measured by the true hidden fraction."""
+
+import json
+
+import pytest
+
+from mem_maniskill.cli import main
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.eval.reveal_eval import EvalRevealConfig, _fan, eval_reveal
+
+
+def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsys):
+    out = tmp_path / "fan.json"
+    args = ["--seeds", "200001", "--objects", "3", "--directions-deg", "90", "--lengths", "0.08"]
+    main(["eval-reveal", *args, "--out", str(out)])
+    assert "200001: hidden" in capsys.readouterr().out
+    scene = json.loads(out.read_text())["scenes"]["200001"]
+    assert scene["candidates"] == 3 and 1 <= scene["feasible"] <= 3
+    before = scene["hidden_before"]
+    assert 0.1 < before < 0.5  # an occlusion-heavy test scene
+    for p in scene["pushes"]:
+        assert p["delta"] == pytest.approx(p["hidden"] - before, abs=1e-4)
+        assert p["executed"] and p["moved_m"] > 0.01  # the object was pushed
+    best = scene["best"]
+    assert best["delta"] == min(p["delta"] for p in scene["pushes"])
+    # Resume: the scene is not pushed again.
+    again = eval_reveal(
+        EvalRevealConfig(
+            seeds="200001", objects=3, directions_deg=(90.0,), lengths=(0.08,), out=out
+        )
+    )
+    assert again["scenes"]["200001"] == scene
+    # Replaying that push from the reset scene gives the same hidden fraction (physics is
+    # deterministic on the CPU).
+    episode = tmp_path / "method" / "200001"
+    episode.mkdir(parents=True)
+
+    env = make_shelf_env(obs_mode="none")
+    env.reset(seed=200001)
+    cfg = EvalRevealConfig(objects=3, directions_deg=(90.0,), lengths=(0.08,))
+    push = next(c for c in _fan(env.unwrapped, cfg) if c["object"] == best["object"])
+    env.close()
+    step = {
+        "step": 1,
+        "kind": "push",
+        "push": {k: push[k] for k in ("start", "direction", "length")},
+    }
+    (episode / "steps.jsonl").write_text(json.dumps(step) + "\n")
+    res = eval_reveal(
+        EvalRevealConfig(seeds="200001", replay=tmp_path / "method", out=tmp_path / "replay.json")
+    )
+    r = res["scenes"]["200001"]
+    assert r["hidden"][0] == before
+    assert r["hidden"][1] == pytest.approx(best["hidden"], abs=0.005)
+    assert res["episodes_with_pushes"] == 1
+
+
+def test_bad_config_names_the_field(tmp_path):
+    with pytest.raises(ValueError, match=r"lengths=\[0.3\]: allowed 0.05..0.25"):
+        EvalRevealConfig(lengths=(0.3,)).validate()
+    with pytest.raises(ValueError, match="objects=0"):
+        EvalRevealConfig(objects=0).validate()
+    with pytest.raises(FileNotFoundError, match="replay="):
+        EvalRevealConfig(replay=tmp_path / "missing").validate()
+    (tmp_path / "r.json").write_text(json.dumps({"mode": "replay", "scenes": {"1": {}}}))
+    with pytest.raises(ValueError, match="another mode"):
+        eval_reveal(EvalRevealConfig(seeds="1", out=tmp_path / "r.json"))
