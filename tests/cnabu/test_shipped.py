@@ -30,6 +30,30 @@ def test_shipped_weights_load_and_are_small():
     assert obs.grid == push.grid == GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
 
 
+def test_rigid_base_push_weights_carry_a_box_with_the_tool():
+    """cnabu_push_rigid.pt (not the default): a certain box in the tool's path ends up further
+    along the push, as the rigid prediction it corrects says."""
+    path = default_weights("push").with_name("cnabu_push_rigid.pt")
+    assert path.stat().st_size < 5e6
+    push = load_push_predictor(path)
+    assert push.model.cfg.base == "rigid" and push.grid == GridSpec.preset(
+        "coarse", (-0.4, 0.7, 0.0)
+    )
+    b = Belief.prior(push.grid, NUM_CLASSES)
+    b.beta[:] = 30.0
+    b.lam[:, 0] = 200.0
+    # Box of class 3 at x 0.0..0.06, y 0.75..0.80 (cells 40..45, 5..9), 8 cm high.
+    b.alpha[0, 40:46, 5:10, :8], b.beta[0, 40:46, 5:10, :8] = 50.0, 1.0
+    b.lam[0, :, 40:46, 5:10] = 1.0
+    b.lam[0, 3, 40:46, 5:10] = 200.0
+    swept = {"start": [0.03, 0.72], "end": [0.03, 0.82], "width": 0.09, "z": [0.0075, 0.0725]}
+    pred, p_changed = push.predict(b, swept)
+    ys = torch.nonzero(pred.semantic_map()[0] == 3)[:, 1].float()
+    assert ys.numel() > 15 and 5 <= float(ys.mean()) - 7.0 <= 8  # moved ~6.5 cm deeper
+    assert float(pred.occupancy_prob()[0, 40:46, 5:9].amax(-1).max()) < 0.5  # its old cells
+    assert p_changed.shape == (1, 80, 40)
+
+
 def test_cnabu_beats_classical_occupancy_on_a_real_scene(shelf_env):
     u = shelf_env.unwrapped
     shelf_env.reset(seed=200_005)
