@@ -41,6 +41,9 @@ class EvalRevealConfig:
     """Push lengths (m), within the push limits 0.05-0.25."""
     replay: Path | None = None
     """An eval-planning method folder (OUT/<method>): replay its episodes' pushes instead."""
+    task: Path | None = None
+    """Task spec YAML (default: tasks/shelf.yaml), e.g. tasks/shelf_sparse.yaml to ask the
+    same question of another scene distribution."""
     out: Path = Path("runs/eval_reveal.json")
     """Per-scene results, written after each scene; scenes already there are skipped."""
 
@@ -148,7 +151,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
     mode = "replay" if cfg.replay is not None else "fan"
     if done and json.loads(path.read_text()).get("mode") != mode:
         raise ValueError(f"out={path}: holds results of another mode; use a new --out")
-    env = make_shelf_env(obs_mode="none")
+    env = make_shelf_env(obs_mode="none", task_config=cfg.task)
     try:
         for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
             env.reset(seed=seed)

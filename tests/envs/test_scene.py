@@ -82,3 +82,15 @@ def test_config_errors_name_the_field(tmp_path):
         object_class("banana")
     cfg = ShelfTaskConfig.default()
     assert cfg.splits.range("test").start == 200_000 and cfg.camera.fov_y_deg == 58.0
+
+
+def test_sparse_diagnostic_task_differs_only_in_its_scene_distribution():
+    from mem_maniskill.envs.config import tasks_dir
+
+    sparse = ShelfTaskConfig.from_yaml(tasks_dir() / "shelf_sparse.yaml").validate()
+    default = ShelfTaskConfig.default()
+    assert sparse.shelf == default.shelf and sparse.camera == default.camera
+    for seed in range(6):
+        a = sample_layout(np.random.RandomState(seed), sparse.shelf, sparse.scene)
+        assert 10 <= len(a) <= 20
+        assert 0.22 - 0.02 <= coverage(a, sparse.shelf) <= 0.27 + 1e-9
