@@ -161,6 +161,13 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     )
 
 
+def start_behind(obj: dict, direction: np.ndarray) -> np.ndarray:
+    """Push start (x, y) for pushing `obj` (a `scene_objects()` entry) along the unit
+    `direction`: 3 cm beyond its largest half extent, on the side it is pushed from."""
+    reach = max(obj["size"][:2]) / 2 + 0.03
+    return np.asarray(obj["position"][:2]) - reach * direction
+
+
 def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> PushRecord | None:
     """Execute a random feasible push against a random object (privileged: for data and
     evaluation) and record the scene after it; None if no candidate was feasible."""
@@ -172,8 +179,7 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
         o = objects[rng.choice(len(objects), p=weight / weight.sum())]
         angle = np.pi / 2 + rng.uniform(-np.pi / 3, np.pi / 3)
         d = np.array([np.cos(angle), np.sin(angle)])
-        reach = max(o["size"][:2]) / 2 + 0.03
-        start = np.asarray(o["position"][:2]) - reach * d
+        start = start_behind(o, d)
         length = rng.uniform(0.05, 0.25)
         try:
             plan = u.plan_push(start, d, length)

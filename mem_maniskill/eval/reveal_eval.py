@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
+from mem_maniskill.cnabu.generate import start_behind
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.planning_eval import hidden_fraction
@@ -60,17 +61,16 @@ class EvalRevealConfig:
 
 
 def _fan(u, cfg: EvalRevealConfig) -> list[dict]:
-    """Push candidates against the front-most objects: start behind each object opposite the
-    direction, as `cnabu.generate.random_push` places them."""
+    """Push candidates against the front-most objects, each starting behind its object
+    (`start_behind`, as the training pushes do)."""
     objects = u.scene_objects()
     order = np.argsort([o["position"][1] for o in objects])[: cfg.objects]
     out = []
     for i in order:
         o = objects[int(i)]
-        reach = max(o["size"][:2]) / 2 + 0.03
         for deg in cfg.directions_deg:
             d = np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
-            start = np.asarray(o["position"][:2]) - reach * d
+            start = start_behind(o, d)
             for length in cfg.lengths:
                 out.append(
                     {
@@ -147,9 +147,10 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
     cfg.validate()
     seeds = parse_seeds(cfg.seeds)
     path = Path(cfg.out)
-    done = json.loads(path.read_text()).get("scenes", {}) if path.is_file() else {}
+    previous = json.loads(path.read_text()) if path.is_file() else {}
+    done = previous.get("scenes", {})
     mode = "replay" if cfg.replay is not None else "fan"
-    if done and json.loads(path.read_text()).get("mode") != mode:
+    if done and previous.get("mode") != mode:
         raise ValueError(f"out={path}: holds results of another mode; use a new --out")
     env = make_shelf_env(obs_mode="none", task_config=cfg.task)
     try:
