@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from mem_maniskill.envs.config import WristCamera
@@ -113,16 +114,22 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
     return aggregate(out, cfg.methods, seeds, cfg.episode)
 
 
-def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
-    """Occlusion of the current scene: the fraction of top-down object cells of which no
-    fixed-set view sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
+def hidden_cells(u, grid, cfg: VIGConfig | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
+    sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
     cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
     poses = look_at_pose(*fixed_views(u.task_config.shelf))
     vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
     seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
-    objects = gt.semantics > 0
-    return float((objects & ~seen).sum() / objects.sum().clamp(min=1))
+    return gt.semantics, (gt.semantics > 0) & ~seen
+
+
+def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
+    """Occlusion of the current scene: the fraction of top-down object cells that are
+    `hidden_cells`."""
+    semantics, hidden = hidden_cells(u, grid, cfg)
+    return float(hidden.sum() / (semantics > 0).sum().clamp(min=1))
 
 
 def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict[int, float]:

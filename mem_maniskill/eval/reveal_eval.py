@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+import imageio.v2 as imageio
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -23,9 +24,11 @@ from tqdm import tqdm
 from mem_maniskill.cnabu.generate import start_behind
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
-from mem_maniskill.eval.planning_eval import hidden_fraction
+from mem_maniskill.eval.planning_eval import hidden_cells, hidden_fraction
+from mem_maniskill.eval.visualize import reveal_figure
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.pushes import Push
 
 
 @dataclass
@@ -47,6 +50,9 @@ class EvalRevealConfig:
     same question of another scene distribution."""
     out: Path = Path("runs/eval_reveal.json")
     """Per-scene results, written after each scene; scenes already there are skipped."""
+    pictures: bool = False
+    """replay: also write OUT_<seed>.png per scene (true labels, hidden object cells dark;
+    reset scene, then after each push, the push in red)."""
 
     def validate(self) -> None:
         if self.objects < 1:
@@ -134,11 +140,19 @@ def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict
     pushes = [json.loads(line) for line in steps.read_text().splitlines() if line.strip()]
     pushes = [p for p in pushes if p["kind"] == "push"]
     u = env.unwrapped
-    hidden = [round(hidden_fraction(u, grid), 4)]
+    panels = [hidden_cells(u, grid)]
     rows = []
     for p in pushes:
         rows.append({"step": p["step"]} | _execute(u, p["push"]))
-        hidden.append(round(hidden_fraction(u, grid), 4))
+        panels.append(hidden_cells(u, grid))
+    hidden = [round(float(h.sum() / (s > 0).sum().clamp(min=1)), 4) for s, h in panels]
+    if cfg.pictures and pushes:
+        strokes = [
+            Push(tuple(p["push"]["start"]), tuple(p["push"]["direction"]), p["push"]["length"])
+            for p in pushes
+        ]
+        png = cfg.out.with_name(f"{cfg.out.stem}_{seed}.png")
+        imageio.imwrite(png, reveal_figure(panels, strokes, grid))
     return {"hidden": hidden, "delta": round(hidden[-1] - hidden[0], 4), "pushes": rows}
 
 

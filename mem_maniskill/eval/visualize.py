@@ -132,6 +132,32 @@ def push_overlay(
     return c.array()
 
 
+def hidden_image(
+    semantics: torch.Tensor | np.ndarray, hidden: torch.Tensor | np.ndarray
+) -> np.ndarray:
+    """True semantics [X, Y] on a light board, the hidden object cells (no fixed view sees
+    them) dark."""
+    img = label_image(semantics).astype(np.float32)
+    sem = np.asarray(semantics.cpu() if isinstance(semantics, torch.Tensor) else semantics)
+    img[_top_down(sem == 0)] = 235.0
+    h = _top_down(np.asarray(hidden.cpu() if isinstance(hidden, torch.Tensor) else hidden))
+    img[h] *= 0.3
+    return img.astype(np.uint8)
+
+
+def reveal_figure(panels: list, pushes: list, grid, height: int = 240) -> np.ndarray:
+    """`hidden_image` of the reset scene and after each push, side by side, each push drawn
+    in red on the panel after it. panels: (semantics, hidden) pairs; pushes: objects with
+    `start` and `end` (m), one fewer than panels."""
+    images = []
+    for k, (sem, hid) in enumerate(panels):
+        c = _Canvas(hidden_image(sem, hid), grid, height)
+        if k:
+            c.arrow(pushes[k - 1], (220, 30, 30), 3)
+        images.append(c.array())
+    return side_by_side(images, height)
+
+
 def informed_figure(belief: Belief, grid, stages, height: int = 320) -> np.ndarray:
     """The informed sampler's four stages side by side (paper Fig. 3): (a) belief, (b) the
     uncertainty-based distance map with the targets, (c) visibility corridors with the

@@ -2,6 +2,7 @@
 
 import json
 
+import imageio.v2 as imageio
 import pytest
 
 from mem_maniskill.cli import main
@@ -47,12 +48,17 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     }
     (episode / "steps.jsonl").write_text(json.dumps(step) + "\n")
     res = eval_reveal(
-        EvalRevealConfig(seeds="200001", replay=tmp_path / "method", out=tmp_path / "replay.json")
+        EvalRevealConfig(
+            seeds="200001", replay=tmp_path / "method", out=tmp_path / "replay.json", pictures=True
+        )
     )
     r = res["scenes"]["200001"]
     assert r["hidden"][0] == before
     assert r["hidden"][1] == pytest.approx(best["hidden"], abs=0.005)
     assert res["episodes_with_pushes"] == 1
+    # The picture: reset scene and after the push, side by side, hidden cells dark.
+    png = imageio.imread(tmp_path / "replay_200001.png")
+    assert png.shape[0] == 240 and png.shape[1] > 1.8 * 240 and png.shape[2] in (3, 4)
 
 
 def test_bad_config_names_the_field(tmp_path):
