@@ -13,6 +13,7 @@ All parameters are 1 + softplus(.), so every evidence is >= 1 by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
@@ -33,7 +34,7 @@ class NetConfig:
     width: int = 48
     """Channels of the first U-Net level (doubled per level)."""
     levels: int = 3
-    base: str = "prior"
+    base: Literal["prior", "rigid"] = "prior"
     """PushCNABU only: "rigid" (correction on top of `rigid_push`) or "prior" (prediction
     blended with the pre-push belief by P(changed)); checkpoints without it are "prior"."""
 

@@ -125,11 +125,14 @@ def hidden_cells(u, grid, cfg: VIGConfig | None = None) -> tuple[torch.Tensor, t
     return gt.semantics, (gt.semantics > 0) & ~seen
 
 
-def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
-    """Occlusion of the current scene: the fraction of top-down object cells that are
-    `hidden_cells`."""
-    semantics, hidden = hidden_cells(u, grid, cfg)
+def hidden_share(semantics: torch.Tensor, hidden: torch.Tensor) -> float:
+    """The fraction of top-down object cells that are hidden (`hidden_cells`' outputs)."""
     return float(hidden.sum() / (semantics > 0).sum().clamp(min=1))
+
+
+def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
+    """Occlusion of the current scene: `hidden_share` of its `hidden_cells`."""
+    return hidden_share(*hidden_cells(u, grid, cfg))
 
 
 def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict[int, float]:

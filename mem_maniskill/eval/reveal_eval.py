@@ -24,7 +24,7 @@ from tqdm import tqdm
 from mem_maniskill.cnabu.generate import start_behind
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
-from mem_maniskill.eval.planning_eval import hidden_cells, hidden_fraction
+from mem_maniskill.eval.planning_eval import hidden_cells, hidden_fraction, hidden_share
 from mem_maniskill.eval.visualize import reveal_figure
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec
@@ -145,7 +145,7 @@ def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict
     for p in pushes:
         rows.append({"step": p["step"]} | _execute(u, p["push"]))
         panels.append(hidden_cells(u, grid))
-    hidden = [round(float(h.sum() / (s > 0).sum().clamp(min=1)), 4) for s, h in panels]
+    hidden = [round(hidden_share(*panel), 4) for panel in panels]
     if cfg.pictures and pushes:
         strokes = [
             Push(tuple(p["push"]["start"]), tuple(p["push"]["direction"]), p["push"]["length"])
@@ -166,6 +166,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
     mode = "replay" if cfg.replay is not None else "fan"
     if done and previous.get("mode") != mode:
         raise ValueError(f"out={path}: holds results of another mode; use a new --out")
+    path.parent.mkdir(parents=True, exist_ok=True)
     env = make_shelf_env(obs_mode="none", task_config=cfg.task)
     try:
         for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
@@ -174,7 +175,6 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
             scene = (_replay_scene if mode == "replay" else _fan_scene)(env, seed, grid, cfg)
             if scene is not None:
                 done[str(seed)] = scene
-            path.parent.mkdir(parents=True, exist_ok=True)
             write_json_atomic(path, {"mode": mode, "scenes": done})
     finally:
         env.close()

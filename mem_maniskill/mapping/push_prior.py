@@ -78,7 +78,12 @@ def _push_one(
     free = (maps["occupancy"] < cfg.free_threshold) & (maps["labels"] == 0)
     if not free.any():
         return  # no free template in this map: leave it as it is
-    free_t = torch.from_numpy(free).to(belief.alpha.device)
+    dev = belief.alpha.device
+
+    def t(a: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(a).to(dev)
+
+    free_t = t(free)
     template = (
         belief.alpha[i][free_t].mean(0),
         belief.beta[i][free_t].mean(0),
@@ -86,30 +91,25 @@ def _push_one(
     )
     inst = object_instances(maps, cfg.occupied_threshold, cfg.min_instance_cells)
     ahead = footprint & (s >= -voxel)  # an object touching the tool's start is pushed too
-    moves = []
+    vacated = path.copy()
+    moves = []  # (target cells, their source columns' alpha, beta, lam) per moved instance
     for k in np.unique(inst[ahead]):
         if k == 0:
             continue
         cells = inst == k
         shift = min(length, length - s[cells & ahead].min())
-        if shift > 0:
-            moves.append((np.argwhere(cells), np.round(shift * d / voxel).astype(np.int64)))
-    vacated = path.copy()
-    for idx, _ in moves:
-        vacated[idx[:, 0], idx[:, 1]] = True
-    values = []
-    for idx, _ in moves:
-        ix, iy = (torch.from_numpy(idx[:, k]).to(belief.alpha.device) for k in (0, 1))
-        values.append((belief.alpha[i][ix, iy], belief.beta[i][ix, iy], belief.lam[i][:, ix, iy]))
-    v = torch.from_numpy(vacated).to(belief.alpha.device)
+        if shift <= 0:
+            continue
+        vacated |= cells
+        idx = np.argwhere(cells)
+        j = idx + np.round(shift * d / voxel).astype(np.int64)
+        ok = ((j >= 0) & (j < np.array(path.shape))).all(axis=1)  # cells pushed off the grid drop
+        ix, iy = t(idx[ok, 0]), t(idx[ok, 1])
+        col = (belief.alpha[i][ix, iy], belief.beta[i][ix, iy], belief.lam[i][:, ix, iy])
+        moves.append((t(j[ok, 0]), t(j[ok, 1]), col))
+    v = t(vacated)
     out.alpha[i][v], out.beta[i][v] = template[0], template[1]
     out.lam[i][:, v] = template[2][:, None]
-    size = np.array(path.shape)
-    for (idx, shift), (va, vb, vl) in zip(moves, values):
-        j = idx + shift
-        ok = ((j >= 0) & (j < size)).all(axis=1)
-        dev = belief.alpha.device
-        jx, jy = torch.from_numpy(j[ok, 0]).to(dev), torch.from_numpy(j[ok, 1]).to(dev)
-        ok_t = torch.from_numpy(ok).to(dev)
-        out.alpha[i][jx, jy], out.beta[i][jx, jy] = va[ok_t], vb[ok_t]
-        out.lam[i][:, jx, jy] = vl[:, ok_t]
+    for jx, jy, (va, vb, vl) in moves:
+        out.alpha[i][jx, jy], out.beta[i][jx, jy] = va, vb
+        out.lam[i][:, jx, jy] = vl
