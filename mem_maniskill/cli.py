@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
@@ -21,12 +22,29 @@ from mem_maniskill.eval.run import RunConfig
 
 @dataclass
 class SceneConfig:
-    """`mem scene`: build one scene and print its objects."""
+    """`mem scene`: build one scene and print its objects and its hardness."""
 
     seed: int = 3
     """Scene seed."""
     json: bool = False
     """Print JSON instead of a table."""
+    task: Path | None = None
+    """Task spec YAML (default: tasks/shelf.yaml)."""
+
+
+@dataclass
+class ScenesHardConfig:
+    """`mem scenes-hard`: the first N seeds of a split whose scenes pass the hardness filter
+    (at least `scene.min_hidden_objects` objects no fixed view sees)."""
+
+    split: Literal["train", "val", "test"] = "test"
+    n: int = 25
+    json: bool = False
+    """Print JSON (seeds and every scanned scene's record) instead of the seed list."""
+    task: Path | None = None
+    """Task spec YAML (default: tasks/shelf.yaml)."""
+    cache: Path | None = None
+    """JSON of per-scene records, written after each scene: a rerun resumes from it."""
 
 
 @dataclass
@@ -48,21 +66,22 @@ class BenchConfig:
 
 
 def scene(cfg: SceneConfig) -> list[dict]:
-    """Build the scene of `cfg.seed` (settled) and print each object."""
+    """Build the scene of `cfg.seed` (settled) and print each object and its hardness."""
     from mem_maniskill.envs.shelf_env import make_shelf_env
+    from mem_maniskill.eval.hardness import scene_hardness
 
-    env = make_shelf_env(obs_mode="none")
-    env.reset(seed=cfg.seed)
+    env = make_shelf_env(obs_mode="none", task_config=cfg.task)
+    hardness = scene_hardness(env, cfg.seed)
     objects = env.unwrapped.scene_objects()
     env.close()
     if cfg.json:
-        print(
-            json.dumps(
-                {"seed": cfg.seed, "num_objects": len(objects), "objects": objects}, indent=1
-            )
-        )
+        print(json.dumps(asdict(hardness) | {"objects": objects}, indent=1))
     else:
-        print(f"seed {cfg.seed}: {len(objects)} objects")
+        print(
+            f"seed {cfg.seed}: {len(objects)} objects, {hardness.hidden_objects} hidden from "
+            f"every fixed view, hidden fraction {hardness.hidden_fraction:.3f}, "
+            f"{'hard' if hardness.hard else 'not hard'}"
+        )
         for o in objects:
             p = o["position"]
             print(
@@ -70,6 +89,20 @@ def scene(cfg: SceneConfig) -> list[dict]:
                 f"z {p[2]:.3f}  yaw {math.degrees(o['yaw']):+7.1f} deg  size {o['size']}"
             )
     return objects
+
+
+def scenes_hard(cfg: ScenesHardConfig) -> list[int]:
+    """Print the first `cfg.n` hard seeds of `cfg.split`."""
+    from mem_maniskill.eval.hardness import scan_hardness
+
+    records = scan_hardness(cfg.split, cfg.n, cfg.task, cfg.cache)
+    seeds = [r.seed for r in records if r.hard]
+    if cfg.json:
+        scanned = {"scanned": len(records), "scenes": [asdict(r) for r in records]}
+        print(json.dumps({"split": cfg.split, "seeds": seeds} | scanned, indent=1))
+    else:
+        print(",".join(map(str, seeds)))
+    return seeds
 
 
 def demo(cfg: DemoConfig) -> None:
@@ -188,6 +221,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> None:
 
 COMMANDS = {
     "scene": (SceneConfig, scene),
+    "scenes-hard": (ScenesHardConfig, scenes_hard),
     "demo": (DemoConfig, demo),
     "generate": (GenerateConfig, generate),
     "train-cnabu": (TrainConfig, train_cnabu),

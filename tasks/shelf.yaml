@@ -14,6 +14,10 @@ scene:
   coverage: [0.35, 0.40]   # fraction of board area covered by footprints
   min_gap: 0.005
   front_bias: 3.0          # large items to the front, small ones to the back
+  large_front_half: false  # true: large items only in the front half (hard rule)
+  scale_xy: [0.8, 1.2]     # per-instance x and y scale of the class's parts
+  scale_z: [0.9, 1.0]      # per-instance height scale
+  min_hidden_objects: 4    # hard scene: >= this many objects no fixed view sees at all
   max_attempts: 4000
   settle_steps: 60
 camera:

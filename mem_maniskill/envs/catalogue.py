@@ -11,7 +11,8 @@ Semantic label table (the one place it is defined):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 
 BACKGROUND_LABEL = 0
 IGNORE_LABEL = -1
@@ -28,6 +29,16 @@ class Part:
     kind: str
     size: tuple[float, float, float]
     offset: tuple[float, float, float]
+
+    def scaled(self, scale: tuple[float, float, float]) -> Part:
+        """The part stretched per axis of the object frame (size and offset). A cylinder stays
+        round: its diameter scales by the geometric mean of the x and y factors."""
+        sx, sy, sz = scale
+        if self.kind == "cylinder":
+            sx = sy = math.sqrt(sx * sy)
+        x, y, z = self.size
+        ox, oy, oz = self.offset
+        return Part(self.kind, (x * sx, y * sy, z * sz), (ox * sx, oy * sy, oz * sz))
 
 
 @dataclass(frozen=True)
@@ -53,12 +64,17 @@ class ObjectClass:
     def footprint_area(self) -> float:
         base = self.parts[0]
         if base.kind == "cylinder":
-            return 3.141592653589793 * (base.size[0] / 2) ** 2
+            return math.pi * (base.size[0] / 2) ** 2
         return base.size[0] * base.size[1]
+
+    def scaled(self, scale: tuple[float, float, float]) -> ObjectClass:
+        """An instance of the class with every part scaled by `scale` (x, y, height factors)."""
+        return replace(self, parts=tuple(p.scaled(scale) for p in self.parts))
 
     @property
     def is_large(self) -> bool:
-        """Tall items occlude; the scene generator biases them to the front of the shelf."""
+        """Tall items occlude; the scene generator keeps them to the front of the shelf. A
+        property of the class (its catalogue height), not of a scaled instance."""
         return self.height >= 0.14
 
 

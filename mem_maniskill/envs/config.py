@@ -15,6 +15,8 @@ from typing import Any
 
 import yaml
 
+from mem_maniskill.envs.catalogue import CATALOGUE
+
 
 @dataclass
 class ShelfGeometry:
@@ -56,6 +58,14 @@ class SceneDistribution:
     """Minimum clearance between footprints and to the walls (m)."""
     front_bias: float = 3.0
     """Strength of the large-to-front / small-to-back bias (1 = uniform)."""
+    large_front_half: bool = False
+    """Hard rule: large items stand only in the front half of the board (else only biased)."""
+    scale_xy: tuple[float, float] = (0.8, 1.2)
+    """Range of each instance's x and y scale factors (drawn independently per axis)."""
+    scale_z: tuple[float, float] = (0.9, 1.0)
+    """Range of each instance's height scale factor."""
+    min_hidden_objects: int = 4
+    """A scene is hard when at least this many objects are invisible from every fixed view."""
     max_attempts: int = 4000
     """Placement attempts before giving up on reaching the coverage target."""
     settle_steps: int = 60
@@ -72,6 +82,12 @@ class SceneDistribution:
             raise ValueError(f"scene.coverage={self.coverage}: need 0 < low <= high < 0.9")
         if self.front_bias < 1.0:
             raise ValueError(f"scene.front_bias={self.front_bias}: must be >= 1")
+        for name in ("scale_xy", "scale_z"):
+            lo, hi = getattr(self, name)
+            if not 0.0 < lo <= hi:
+                raise ValueError(f"scene.{name}={getattr(self, name)}: need 0 < min <= max")
+        if self.min_hidden_objects < 0:
+            raise ValueError(f"scene.min_hidden_objects={self.min_hidden_objects}: must be >= 0")
 
 
 @dataclass
@@ -137,6 +153,12 @@ class ShelfTaskConfig:
         self.scene.validate()
         self.camera.validate()
         self.splits.validate()
+        tallest = max(c.height for c in CATALOGUE) * self.scene.scale_z[1]
+        if tallest >= self.shelf.clear_height:
+            raise ValueError(
+                f"scene.scale_z={self.scene.scale_z}: the tallest instance ({tallest:.3f} m) "
+                f"must fit under shelf.clear_height={self.shelf.clear_height}"
+            )
         return self
 
     @classmethod
@@ -175,7 +197,26 @@ def _from_dict(cls: type, data: dict[str, Any], prefix: str) -> Any:
         if dataclasses.is_dataclass(default):
             kwargs[name] = _from_dict(type(default), value, prefix=f"{prefix}{name}.")
         elif isinstance(default, tuple):
-            kwargs[name] = tuple(value)
+            if not isinstance(value, list | tuple) or len(value) != len(default):
+                raise ValueError(
+                    f"{prefix}{name}={value!r}: expected a list of {len(default)} numbers"
+                )
+            kwargs[name] = tuple(_scalar(f"{prefix}{name}", v, d) for v, d in zip(value, default))
         else:
-            kwargs[name] = type(default)(value)
+            kwargs[name] = _scalar(f"{prefix}{name}", value, default)
     return cls(**kwargs)
+
+
+def _scalar(key: str, value: Any, default: Any) -> Any:
+    """`value` as the type of `default` (bool, int, float or str), or ValueError naming `key`."""
+    kind = type(default)
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    ok = {
+        bool: isinstance(value, bool),
+        int: number and float(value).is_integer(),
+        float: number,
+        str: isinstance(value, str),
+    }[kind]
+    if not ok:
+        raise ValueError(f"{key}={value!r}: expected {kind.__name__}")
+    return kind(value)

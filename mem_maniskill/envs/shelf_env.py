@@ -296,20 +296,21 @@ class MEMShelfEnv(BaseEnv):
         }
 
     def scene_objects(self, env_index: int = 0) -> list[dict]:
-        """Each object of one env: class name and id, position (m), yaw (rad), size (m)."""
+        """Each object of one env: class name and id, position (m), yaw (rad), size (m, the
+        instance's scaled footprint and height)."""
         raw = self._object_raw_poses()[env_index].cpu()
         out = []
         for j, p in enumerate(self.shelf_scene.layouts[env_index]):
             w, x, y, z = raw[j, 3:].tolist()
             yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-            fx, fy = p.cls.footprint
+            fx, fy = p.shape.footprint
             out.append(
                 {
                     "class_name": p.cls.name,
                     "class_id": p.label,
                     "position": [round(v, 4) for v in raw[j, :3].tolist()],
                     "yaw": round(yaw, 4),
-                    "size": [round(fx, 4), round(fy, 4), round(p.cls.height, 4)],
+                    "size": [round(fx, 4), round(fy, 4), round(p.shape.height, 4)],
                 }
             )
         return out

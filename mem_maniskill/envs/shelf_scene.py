@@ -134,7 +134,7 @@ class ShelfSceneBuilder:
             self.objects.append(merged)
 
     def _add_parts(self, b: sapien.ActorBuilder, p: Placement) -> None:
-        cls = p.cls
+        cls = p.shape
         color = sapien.render.RenderMaterial(base_color=[*cls.color, 1.0], roughness=0.6)
         for part in cls.parts:
             offset = sapien.Pose(p=list(part.offset))
@@ -170,10 +170,11 @@ class ShelfSceneBuilder:
         return torch.tensor([[j < len(lay) for j in range(n)] for lay in self.layouts])
 
     def part_table(self, env: int) -> list[tuple[int, int, str, tuple, tuple]]:
-        """(slot, label, kind, size, offset) for every part of every object of env `env`."""
+        """(slot, label, kind, size, offset) for every (scaled) part of every object of env
+        `env`."""
         rows = []
         for j, p in enumerate(self.layouts[env]):
-            for part in p.cls.parts:
+            for part in p.shape.parts:
                 rows.append((j, p.label, part.kind, part.size, part.offset))
         return rows
 

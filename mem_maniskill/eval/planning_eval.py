@@ -17,18 +17,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 from tqdm import tqdm
 
-from mem_maniskill.envs.config import WristCamera
-from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
+from mem_maniskill.eval.hardness import hidden_fraction
 from mem_maniskill.fileio import write_json_atomic
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, get_method
-from mem_maniskill.planning.views import fixed_views
-from mem_maniskill.planning.vig import VIGConfig, visibility
 
 
 @dataclass
@@ -112,27 +107,6 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
                     bar.set_postfix(last=f"{m}/{s}")
         bar.close()
     return aggregate(out, cfg.methods, seeds, cfg.episode)
-
-
-def hidden_cells(u, grid, cfg: VIGConfig | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
-    sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
-    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
-    poses = look_at_pose(*fixed_views(u.task_config.shelf))
-    vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
-    seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
-    return gt.semantics, (gt.semantics > 0) & ~seen
-
-
-def hidden_share(semantics: torch.Tensor, hidden: torch.Tensor) -> float:
-    """The fraction of top-down object cells that are hidden (`hidden_cells`' outputs)."""
-    return float(hidden.sum() / (semantics > 0).sum().clamp(min=1))
-
-
-def hidden_fraction(u, grid, cfg: VIGConfig | None = None) -> float:
-    """Occlusion of the current scene: `hidden_share` of its `hidden_cells`."""
-    return hidden_share(*hidden_cells(u, grid, cfg))
 
 
 def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict[int, float]:

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from mem_maniskill.cnabu.generate import start_behind
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
-from mem_maniskill.eval.planning_eval import hidden_cells, hidden_fraction, hidden_share
+from mem_maniskill.eval.hardness import hidden_cells, hidden_fraction, hidden_share
 from mem_maniskill.eval.visualize import reveal_figure
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec

@@ -1,4 +1,5 @@
-"""The shelf task: registration, scene determinism and statistics, settling, config errors."""
+"""The shelf task: registration, scene determinism and statistics, instance sizes, settling,
+config errors."""
 
 import math
 
@@ -59,7 +60,8 @@ def test_settled_objects_rest_upright_on_the_board_without_overlap(shelf_env):
     placed = []
     for o in objs:
         assert o["position"][2] > -2e-3, o  # not sunk into the board
-        placed.append(Placement(o["class_id"], o["position"][0], o["position"][1], o["yaw"]))
+        scale = u.shelf_scene.layouts[0][len(placed)].scale
+        placed.append(Placement(o["class_id"], *o["position"][:2], o["yaw"], scale))
     for i in range(len(placed)):
         for j in range(i):
             assert not footprints_overlap(placed[i], placed[j], -1e-3), (objs[i], objs[j])
@@ -67,6 +69,99 @@ def test_settled_objects_rest_upright_on_the_board_without_overlap(shelf_env):
     layout = u.shelf_scene.layouts[0]
     for o, p in zip(objs, layout):
         assert math.hypot(o["position"][0] - p.x, o["position"][1] - p.y) < 0.01
+
+
+def test_instance_sizes_vary_within_the_ranges_and_repeat_per_seed():
+    cfg = ShelfTaskConfig.default()
+    (xy_lo, xy_hi), (z_lo, z_hi) = cfg.scene.scale_xy, cfg.scene.scale_z
+    by_class: dict[int, set] = {}
+    for seed in range(6):
+        a = sample_layout(np.random.RandomState(seed), cfg.shelf, cfg.scene)
+        assert [p.scale for p in a] == [
+            p.scale for p in sample_layout(np.random.RandomState(seed), cfg.shelf, cfg.scene)
+        ]
+        for p in a:
+            sx, sy, sz = p.scale
+            assert xy_lo <= sx <= xy_hi and xy_lo <= sy <= xy_hi and z_lo <= sz <= z_hi
+            assert p.shape.name == p.cls.name and p.shape.label == p.label
+            assert p.shape.height == pytest.approx(p.cls.height * sz)
+            base, scaled = p.cls.parts[0], p.shape.parts[0]
+            if base.kind == "box":
+                assert scaled.size == pytest.approx(
+                    (base.size[0] * sx, base.size[1] * sy, base.size[2] * sz)
+                )
+            else:  # cylinders stay round
+                assert (
+                    scaled.size[0]
+                    == scaled.size[1]
+                    == pytest.approx(base.size[0] * math.sqrt(sx * sy))
+                )
+            by_class.setdefault(p.label, set()).add(p.shape.footprint)
+    # Instances of one class differ in size.
+    assert all(len(sizes) > 1 for sizes in by_class.values() if len(sizes) > 1)
+    assert sum(len(sizes) > 1 for sizes in by_class.values()) >= 10
+
+
+def test_a_hand_made_scale_builds_an_actor_of_that_size(shelf_env):
+    from sapien.physx import PhysxRigidDynamicComponent
+
+    from mem_maniskill.mapping.grid import GridSpec
+    from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+
+    box = object_class("cracker_box")  # 0.160 x 0.060 x 0.210
+    scale = (1.2, 0.8, 0.9)
+    u = shelf_env.unwrapped
+    shelf_env.reset(
+        seed=0,
+        options={"layout": [Placement(box.label, 0.0, 0.85, 0.0, scale)], "reconfigure": True},
+    )
+    want = (0.192, 0.048, 0.189)
+    body = u.shelf_scene.objects[0]._objs[0].find_component_by_type(PhysxRigidDynamicComponent)
+    (shape,) = body.get_collision_shapes()
+    assert 2 * shape.half_size == pytest.approx(want, abs=1e-6)
+    prims = u.object_primitives()
+    assert prims["size"][0].tolist() == pytest.approx(want, abs=1e-6)
+    assert u.scene_objects()[0]["size"] == pytest.approx([0.192, 0.048, 0.189], abs=1e-4)
+    # The exact ground truth has the scaled extents (5 mm voxels, the box settled upright).
+    grid = GridSpec.preset("paper", u.task_config.shelf.interior_min)
+    occ = ground_truth(Primitives(**prims), grid).occupancy
+    extent = [
+        float(occ.any(dim=d).any(dim=e).sum()) * grid.voxel_size
+        for d, e in ((1, 1), (0, 1), (0, 0))
+    ]
+    assert extent == pytest.approx(want, abs=2 * grid.voxel_size)
+    with pytest.raises(ValueError, match="Placement.scale"):
+        Placement(box.label, 0.0, 0.85, 0.0, (1.0, 0.0, 1.0))
+
+
+def test_the_front_half_rule_keeps_large_items_in_front():
+    cfg = ShelfTaskConfig.default()
+    cfg.scene.large_front_half = True
+    middle = cfg.shelf.front_y + cfg.shelf.depth / 2
+    for seed in range(4):
+        for p in sample_layout(np.random.RandomState(seed), cfg.shelf, cfg.scene):
+            if p.cls.is_large:
+                assert p.y < middle
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("min_hidden_objects: -1", "scene.min_hidden_objects"),
+        ("min_hidden_objects: four", "scene.min_hidden_objects"),
+        ("min_hidden_objects: 3.5", "scene.min_hidden_objects"),
+        ("front_bias: high", "scene.front_bias"),
+        ("large_front_half: 'yes'", "scene.large_front_half"),
+        ("scale_xy: [1.2, 0.8]", "scene.scale_xy"),
+        ("scale_z: [0.9]", "scene.scale_z"),
+        ("scale_z: [0.9, 1.2]", "scene.scale_z"),  # the tallest item would not fit
+    ],
+)
+def test_scene_yaml_errors_name_the_key(tmp_path, text, key):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"scene:\n  {text}\n")
+    with pytest.raises(ValueError, match=key):
+        ShelfTaskConfig.from_yaml(bad)
 
 
 def test_config_errors_name_the_field(tmp_path):

@@ -12,6 +12,9 @@ def test_scene_json(capsys):
     main(["scene", "--seed", "7", "--json"])
     data = json.loads(capsys.readouterr().out)
     assert data["seed"] == 7 and 15 <= data["num_objects"] <= 30
+    assert 0.0 <= data["hidden_fraction"] <= 1.0
+    assert 0 <= data["hidden_objects"] <= data["num_objects"]
+    assert data["hard"] == (data["hidden_objects"] >= 4)
     o = data["objects"][0]
     assert set(o) == {"class_name", "class_id", "position", "yaw", "size"}
     assert 1 <= o["class_id"] <= 14 and len(o["position"]) == 3

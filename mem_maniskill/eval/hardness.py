@@ -1,0 +1,181 @@
+"""Scene hardness: what no view of the fixed set sees, and the benchmark's filter on it.
+
+Measured on the true occupancy (ground truth from the object primitives), ray-cast from the
+300 views of the fixed set (`visibility`, every 4th pixel of a 320 x 240 camera with the wrist
+camera's field of view). A top-down cell (x, y) is seen when some occupied voxel of its column
+has visibility > 0.5 from at least one view; an object cell no view sees is hidden.
+
+- `hidden_fraction`: hidden object cells / all object cells of the top-down map.
+- `hidden_objects`: objects none of whose top-down cells (the columns whose top-most voxel is
+  the object's, `GroundTruth.instances`) is seen. An object with no cell on the grid (off the
+  board) is not counted.
+- `hard`: hidden_objects >= the task's `scene.min_hidden_objects` (4: "more than 3 objects
+  invisible from all fixed views", the original system's check_Hardness).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from mem_maniskill.envs.config import ShelfTaskConfig, WristCamera
+from mem_maniskill.envs.layout import Placement
+from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
+from mem_maniskill.planning.views import fixed_views
+from mem_maniskill.planning.vig import VIGConfig, visibility
+
+HARDNESS_GRID = "coarse"
+"""Grid preset of the hardness measure (1 cm voxels)."""
+
+
+def _truth_and_hidden(u, grid: GridSpec, cfg: VIGConfig | None) -> tuple[GroundTruth, torch.Tensor]:
+    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped)."""
+    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
+    poses = look_at_pose(*fixed_views(u.task_config.shelf))
+    vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
+    seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
+    return gt, (gt.semantics > 0) & ~seen
+
+
+def hidden_cells(
+    u, grid: GridSpec, cfg: VIGConfig | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
+    sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
+    gt, hidden = _truth_and_hidden(u, grid, cfg)
+    return gt.semantics, hidden
+
+
+def hidden_share(semantics: torch.Tensor, hidden: torch.Tensor) -> float:
+    """The fraction of top-down object cells that are hidden (`hidden_cells`' outputs)."""
+    return float(hidden.sum() / (semantics > 0).sum().clamp(min=1))
+
+
+def hidden_fraction(u, grid: GridSpec, cfg: VIGConfig | None = None) -> float:
+    """Occlusion of the current scene: `hidden_share` of its `hidden_cells`."""
+    return hidden_share(*hidden_cells(u, grid, cfg))
+
+
+@dataclass(frozen=True)
+class SceneHardness:
+    """The hardness of one settled scene (see the module docstring for each field)."""
+
+    seed: int
+    hidden_fraction: float
+    hidden_objects: int
+    num_objects: int
+    hard: bool
+
+
+def hidden_object_count(gt: GroundTruth, hidden: torch.Tensor) -> int:
+    """Objects with top-down cells of which none is seen."""
+    ids = gt.instances[gt.instances > 0]
+    seen = gt.instances[(gt.instances > 0) & ~hidden]
+    return len(set(ids.unique().tolist()) - set(seen.unique().tolist()))
+
+
+def scene_hardness(
+    env,
+    seed: int,
+    layout: list[Placement] | None = None,
+    grid: GridSpec | None = None,
+    cfg: VIGConfig | None = None,
+) -> SceneHardness:
+    """Reset `env` to scene `seed` (or to the hand-made `layout`) and measure its hardness
+    on `grid` (default: the coarse preset over the shelf)."""
+    u = env.unwrapped
+    options = {"layout": layout, "reconfigure": True} if layout is not None else None
+    env.reset(seed=seed, options=options)
+    grid = grid or GridSpec.preset(HARDNESS_GRID, u.task_config.shelf.interior_min)
+    gt, hidden = _truth_and_hidden(u, grid, cfg)
+    n_hidden = hidden_object_count(gt, hidden)
+    return SceneHardness(
+        seed=int(seed),
+        hidden_fraction=round(hidden_share(gt.semantics, hidden), 4),
+        hidden_objects=n_hidden,
+        num_objects=len(u.shelf_scene.layouts[0]),
+        hard=n_hidden >= u.task_config.scene.min_hidden_objects,
+    )
+
+
+def _load_cache(path: Path | None, settings: dict) -> dict[int, SceneHardness]:
+    """Records of a previous scan made with the same settings; refuses other settings."""
+    if path is None or not path.is_file():
+        return {}
+    data = json.loads(path.read_text())
+    if data.get("settings") != settings:
+        raise ValueError(
+            f"cache={path}: written with other settings ({data.get('settings')}); use another file"
+        )
+    return {int(k): SceneHardness(**v) for k, v in data["scenes"].items()}
+
+
+def _task(task: ShelfTaskConfig | str | Path | None) -> ShelfTaskConfig:
+    if isinstance(task, ShelfTaskConfig):
+        return task.validate()
+    return ShelfTaskConfig.from_yaml(task) if task else ShelfTaskConfig.default()
+
+
+def hardness_records(
+    seeds: Iterable[int],
+    task: ShelfTaskConfig | str | Path | None = None,
+    cache: Path | None = None,
+) -> Iterator[SceneHardness]:
+    """The record of each seed in order: from `cache` (JSON) when there, else measured (one
+    env for all) and written to `cache` at once, so an interrupted scan resumes. A cache made
+    with other task settings is refused."""
+    cfg = _task(task)
+    settings = {"task": config_json(cfg), "grid": HARDNESS_GRID}
+    cache = Path(cache) if cache else None
+    known = _load_cache(cache, settings)
+    env = None
+    try:
+        for seed in seeds:
+            if seed not in known:
+                env = env or make_shelf_env(obs_mode="none", task_config=cfg)
+                known[seed] = scene_hardness(env, seed)
+                if cache:
+                    scenes = {str(k): asdict(v) for k, v in sorted(known.items())}
+                    write_json_atomic(cache, {"settings": settings, "scenes": scenes})
+            yield known[seed]
+    finally:
+        if env is not None:
+            env.close()
+
+
+def scan_hardness(
+    split: str,
+    n: int,
+    task: ShelfTaskConfig | str | Path | None = None,
+    cache: Path | None = None,
+) -> list[SceneHardness]:
+    """The records of the scenes of `split`, in seed order, up to the `n`-th hard one."""
+    if n < 1:
+        raise ValueError(f"n={n}: must be >= 1")
+    cfg = _task(task)
+    records: list[SceneHardness] = []
+    with tqdm(total=n, desc=f"hard {split} scenes", unit="hard") as bar:
+        for r in hardness_records(cfg.splits.range(split), cfg, cache):
+            records.append(r)
+            bar.update(int(r.hard))
+            if sum(x.hard for x in records) == n:
+                return records
+    found = sum(x.hard for x in records)
+    raise ValueError(f"n={n}: the {split} split has only {found} hard scenes")
+
+
+def hard_seeds(
+    split: str, n: int, task: ShelfTaskConfig | str | Path | None = None, cache: Path | None = None
+) -> list[int]:
+    """The first `n` seeds of `split` (in order) whose scenes pass the hardness filter."""
+    return [r.seed for r in scan_hardness(split, n, task, cache) if r.hard]
