@@ -40,7 +40,8 @@ HARDNESS_GRID = "coarse"
 def _truth_and_hidden(u, grid: GridSpec, cfg: VIGConfig | None) -> tuple[GroundTruth, torch.Tensor]:
     """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped)."""
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
-    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
+    # Two views per chunk: the same result as larger chunks, ~3x faster on a CPU.
+    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
     poses = look_at_pose(*fixed_views(u.task_config.shelf))
     vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
     seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
