@@ -11,6 +11,9 @@ has visibility > 0.5 from at least one view; an object cell no view sees is hidd
   board) is not counted.
 - `hard`: hidden_objects >= the task's `scene.min_hidden_objects` (4: "more than 3 objects
   invisible from all fixed views", the original system's check_Hardness).
+
+Scans (`hard_seeds`) stop casting a scene's views once it cannot be hard any more: their
+verdicts are exact, the counts of scenes found not hard are upper bounds.
 """
 
 from __future__ import annotations
@@ -35,17 +38,32 @@ from mem_maniskill.planning.vig import VIGConfig, visibility
 
 HARDNESS_GRID = "coarse"
 """Grid preset of the hardness measure (1 cm voxels)."""
+_VIEW_GROUP = 20
+_SPREAD = 97
+"""Views are cast in the order k * 97 mod 300 (97 is coprime to the set's size)."""
 
 
-def _truth_and_hidden(u, grid: GridSpec, cfg: VIGConfig | None) -> tuple[GroundTruth, torch.Tensor]:
-    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped)."""
+def _truth_and_hidden(
+    u, grid: GridSpec, cfg: VIGConfig | None, stop_below: int = 0
+) -> tuple[GroundTruth, torch.Tensor]:
+    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped).
+
+    The views are cast in groups, in an order that spreads each group over the set; the
+    cast stops early once fewer than `stop_below` objects are still unseen (more views only
+    see more), else it covers every view."""
     gt = ground_truth(Primitives(**u.object_primitives()), grid)
     # Two views per chunk: the same result as larger chunks, ~3x faster on a CPU.
     cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
     poses = look_at_pose(*fixed_views(u.task_config.shelf))
-    vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
-    seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
-    return gt, (gt.semantics > 0) & ~seen
+    order = (torch.arange(len(poses)) * _SPREAD) % len(poses)
+    seen = torch.zeros(gt.semantics.shape, dtype=torch.bool, device=gt.semantics.device)
+    for group in order.split(_VIEW_GROUP):
+        vis = visibility(gt.occupancy.float(), poses[group], grid, cfg).amax(dim=0)
+        seen |= ((vis > 0.5) & gt.occupancy).any(dim=-1)
+        hidden = (gt.semantics > 0) & ~seen
+        if stop_below and hidden_object_count(gt, hidden) < stop_below:
+            break
+    return gt, hidden
 
 
 def hidden_cells(
@@ -91,21 +109,27 @@ def scene_hardness(
     layout: list[Placement] | None = None,
     grid: GridSpec | None = None,
     cfg: VIGConfig | None = None,
+    verdict_only: bool = False,
 ) -> SceneHardness:
     """Reset `env` to scene `seed` (or to the hand-made `layout`) and measure its hardness
-    on `grid` (default: the coarse preset over the shelf)."""
+    on `grid` (default: the coarse preset over the shelf).
+
+    `verdict_only`: stop casting views once the scene cannot be hard (fast scans). `hard` is
+    exact either way, and so is every field of a hard scene; of a scene found not hard,
+    `hidden_objects` and `hidden_fraction` are then upper bounds."""
     u = env.unwrapped
     options = {"layout": layout, "reconfigure": True} if layout is not None else None
     env.reset(seed=seed, options=options)
     grid = grid or GridSpec.preset(HARDNESS_GRID, u.task_config.shelf.interior_min)
-    gt, hidden = _truth_and_hidden(u, grid, cfg)
+    need = u.task_config.scene.min_hidden_objects
+    gt, hidden = _truth_and_hidden(u, grid, cfg, stop_below=need if verdict_only else 0)
     n_hidden = hidden_object_count(gt, hidden)
     return SceneHardness(
         seed=int(seed),
         hidden_fraction=round(hidden_share(gt.semantics, hidden), 4),
         hidden_objects=n_hidden,
         num_objects=len(u.shelf_scene.layouts[0]),
-        hard=n_hidden >= u.task_config.scene.min_hidden_objects,
+        hard=n_hidden >= need,
     )
 
 
@@ -132,9 +156,9 @@ def hardness_records(
     task: ShelfTaskConfig | str | Path | None = None,
     cache: Path | None = None,
 ) -> Iterator[SceneHardness]:
-    """The record of each seed in order: from `cache` (JSON) when there, else measured (one
-    env for all) and written to `cache` at once, so an interrupted scan resumes. A cache made
-    with other task settings is refused."""
+    """The record of each seed in order (`scene_hardness` with `verdict_only`): from `cache`
+    (JSON) when there, else measured (one env for all) and written to `cache` at once, so an
+    interrupted scan resumes. A cache made with other task settings is refused."""
     cfg = _task(task)
     settings = {"task": config_json(cfg), "grid": HARDNESS_GRID}
     cache = Path(cache) if cache else None
@@ -144,7 +168,7 @@ def hardness_records(
         for seed in seeds:
             if seed not in known:
                 env = env or make_shelf_env(obs_mode="none", task_config=cfg)
-                known[seed] = scene_hardness(env, seed)
+                known[seed] = scene_hardness(env, seed, verdict_only=True)
                 if cache:
                     scenes = {str(k): asdict(v) for k, v in sorted(known.items())}
                     write_json_atomic(cache, {"settings": settings, "scenes": scenes})
