@@ -21,8 +21,9 @@ def test_tall_boxes_in_front_hide_a_small_can_behind_them(shelf_env):
     assert hidden.hidden_objects == 1 and hidden.num_objects == 5
     assert not hidden.hard  # 1 < min_hidden_objects (4)
     assert 0.05 < hidden.hidden_fraction < 0.3  # the can's cells among all object cells
-    # The can alone, in the open: nothing hidden.
-    open_scene = scene_hardness(shelf_env, 0, layout=[Placement(TUNA, 0.0, 0.9, 0.0)])
+    # The can alone, in the open: nothing hidden (the fast verdict's upper bound is 0 already).
+    can = [Placement(TUNA, 0.0, 0.9, 0.0)]
+    open_scene = scene_hardness(shelf_env, 0, layout=can, verdict_only=True)
     assert open_scene == SceneHardness(0, 0.0, 0, 1, False)
 
 
