@@ -15,6 +15,7 @@ from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig
 from mem_maniskill.eval.push_eval import EvalPushConfig
+from mem_maniskill.eval.report import ReportConfig
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
 
@@ -162,6 +163,13 @@ def eval_planning(cfg: EvalPlanningConfig) -> None:
     print((cfg.out / "results.md").read_text())
 
 
+def report(cfg: ReportConfig) -> None:
+    from mem_maniskill.eval.report import report as run
+
+    run(cfg.out, cfg.paper)
+    print((cfg.out / "results.md").read_text())
+
+
 def eval_reveal(cfg: EvalRevealConfig) -> None:
     from mem_maniskill.eval.reveal_eval import eval_reveal as run
 
@@ -196,6 +204,7 @@ COMMANDS = {
     "eval-reveal": (EvalRevealConfig, eval_reveal),
     "run": (RunConfig, run),
     "eval-planning": (EvalPlanningConfig, eval_planning),
+    "report": (ReportConfig, report),
     "bench": (BenchConfig, bench),
 }
 

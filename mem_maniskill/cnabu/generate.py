@@ -8,7 +8,6 @@ stored. Shards are atomic and the run resumes where it stopped.
 
 from __future__ import annotations
 
-import multiprocessing as mp
 import time
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
@@ -33,6 +32,7 @@ from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.parallel import connect_ray, unordered_map
 from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views
 
 
@@ -45,7 +45,10 @@ class GenerateConfig:
     """Number of scenes, the first seeds of the split's range."""
     out: Path = Path("data/cnabu/train")
     workers: int = 2
-    """Worker processes (one env each)."""
+    """Worker processes (one env each), or the CPUs of a `--ray local` instance."""
+    ray: str | None = None
+    """Generate each shard as a Ray task: a cluster address, 'auto' or 'local' (see
+    `mem_maniskill.parallel.connect_ray`); --out must be on a filesystem all nodes share."""
     views: int = 12
     """Feasible views per scene."""
     random_fraction: float = 0.5
@@ -78,7 +81,7 @@ class GenerateConfig:
     def identity(self) -> dict:
         """Fields that must match for a resumed run to extend the same dataset."""
         d = asdict(self)
-        for k in ("out", "workers", "scenes"):
+        for k in ("out", "workers", "ray", "scenes"):
             d.pop(k)
         return d
 
@@ -220,6 +223,8 @@ def generate(cfg: GenerateConfig) -> dict:
     if len(seeds) < cfg.scenes:
         raise ValueError(f"scenes={cfg.scenes}: the {cfg.split} split has only {len(seeds)} seeds")
     out = Path(cfg.out)
+    if cfg.ray is not None:
+        connect_ray(cfg.ray, cfg.workers)
     out.mkdir(parents=True, exist_ok=True)
     try:
         old = read_manifest(out)
@@ -242,14 +247,10 @@ def generate(cfg: GenerateConfig) -> dict:
     todo = [j for j in jobs if j[0].name not in counts]
     start = time.time()
     if todo:
-        ctx = mp.get_context("forkserver")
-        with (
-            ctx.Pool(min(cfg.workers, len(todo))) as pool,
-            tqdm(
-                total=sum(len(j[1]) for j in todo), desc=f"generate {cfg.split}", unit="scene"
-            ) as bar,
-        ):
-            for name, scenes, views in pool.imap_unordered(_run_shard, todo):
+        with tqdm(
+            total=sum(len(j[1]) for j in todo), desc=f"generate {cfg.split}", unit="scene"
+        ) as bar:
+            for name, scenes, views in unordered_map(_run_shard, todo, cfg.workers, cfg.ray):
                 counts[name] = (scenes, views)
                 bar.update(scenes)
                 _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)

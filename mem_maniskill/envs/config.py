@@ -6,14 +6,14 @@ loaded with `ShelfTaskConfig.from_yaml`. Every number of the world is a field he
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import yaml
+
+from mem_maniskill.fileio import config_from_dict
 
 
 @dataclass
@@ -144,7 +144,7 @@ class ShelfTaskConfig:
         """Load a task spec; unknown keys raise ValueError naming the key and allowed ones."""
         with open(path) as f:
             data = yaml.safe_load(f) or {}
-        return _from_dict(cls, data, prefix="").validate()
+        return config_from_dict(cls, data).validate()
 
     @classmethod
     def default(cls) -> ShelfTaskConfig:
@@ -158,24 +158,3 @@ def tasks_dir() -> Path:
     if not d.is_dir():
         raise FileNotFoundError(f"task spec folder {d} not found; set MEM_TASKS_DIR")
     return d
-
-
-def _from_dict(cls: type, data: dict[str, Any], prefix: str) -> Any:
-    if not isinstance(data, dict):
-        raise ValueError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(fields)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(fields)}"
-        )
-    kwargs = {}
-    for name, value in data.items():
-        default = getattr(cls(), name)
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, prefix=f"{prefix}{name}.")
-        elif isinstance(default, tuple):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = type(default)(value)
-    return cls(**kwargs)

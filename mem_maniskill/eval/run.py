@@ -44,6 +44,8 @@ class RunConfig:
     pomdp-cnabu-informed, pomdp-cnabu-informed-uo."""
     seed: int = 200000
     """Scene seed (test split: 200000-200999)."""
+    trial: int = 0
+    """Seed of the episode's random choices (views, pushes): one episode per (seed, trial)."""
     budget: int = 40
     """Action budget (views + pushes)."""
     out: Path = Path("runs/episode")
@@ -133,6 +135,7 @@ def run(cfg: RunConfig) -> EpisodeLog:
             env,
             rec.on_step,
             rec.on_waypoint if cfg.video else None,
+            cfg.trial,
         )
     finally:
         rec.close(out)

@@ -77,6 +77,17 @@ def get_method(name: str | Method) -> Method:
     return METHODS[name]
 
 
+def episode_seed(seed: int, trial: int) -> int:
+    """The seed of everything stochastic in the episode of scene `seed`, trial `trial` (random
+    views and pushes): the scene seed itself for trial 0, so one-trial runs keep their
+    episodes, and an independent stream for every further trial."""
+    if trial < 0:
+        raise ValueError(f"trial={trial}: must be >= 0")
+    if trial == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, trial]).generate_state(1)[0])
+
+
 def _view_vig() -> VIGConfig:
     return VIGConfig(camera=WristCamera(width=320, height=240), stride=8)
 
@@ -120,6 +131,7 @@ class EpisodeLog:
 
     seed: int
     method: str
+    trial: int = 0
     steps: list[dict] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
 
@@ -152,6 +164,7 @@ class _Episode:
     """State of one episode: models, proposer, sampler, selector, belief; executes actions."""
 
     def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
+        """`seed`: the `episode_seed` of the random choices (the scene is already reset)."""
         self.u = env.unwrapped
         self.method, self.cfg, self.seed = method, cfg, seed
         self.updater = load_observation_updater(cfg.obs_weights, cfg.device)
@@ -239,9 +252,12 @@ def run_episode(
     env=None,
     on_step: Callable[[StepContext], None] | None = None,
     on_waypoint: Callable[[int], None] | None = None,
+    trial: int = 0,
 ) -> EpisodeLog:
     """Map scene `seed` with `method` for at most `budget` actions.
 
+    `trial` seeds the episode's random choices (`episode_seed`): the same (seed, method,
+    trial) gives the same episode on the CPU backend.
     `env`: a MEM-Shelf-v1 env to reuse (made at the config's camera size otherwise).
     `on_step(ctx)` is called after every step (e.g. to write steps.jsonl and video frames);
     `on_waypoint(k)` during arm motions.
@@ -249,6 +265,7 @@ def run_episode(
     m = get_method(method)
     cfg = config or EpisodeConfig()
     cfg.validate()
+    rng_seed = episode_seed(seed, trial)
     if budget < 1:
         raise ValueError(f"budget={budget}: must be >= 1")
     own_env = env is None
@@ -258,8 +275,8 @@ def run_episode(
         )
     try:
         env.reset(seed=seed)
-        ep = _Episode(env, m, cfg, seed)
-        log = EpisodeLog(seed, m.name)
+        ep = _Episode(env, m, cfg, rng_seed)
+        log = EpisodeLog(seed, m.name, trial)
         gt = ep.ground_truth()
         reason = "budget"
         certainty = map_certainty(ep.belief, cfg.certain_threshold)
@@ -359,6 +376,7 @@ def summarize(log: EpisodeLog, reason: str) -> dict:
     return {
         "method": log.method,
         "seed": log.seed,
+        "trial": log.trial,
         "steps": len(steps),
         "terminated": reason,
         "final_occ_miou": last.get("occ_miou"),

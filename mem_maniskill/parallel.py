@@ -1,0 +1,76 @@
+"""Dispatch of independent jobs to worker processes or to a Ray cluster, results as they finish.
+
+One way for every long job (`mem generate`, `mem eval-planning`) to spread its work: a local
+`forkserver` pool (rendering hangs forked workers) or, with `ray`, one Ray task per job with
+one CPU each. Ray is an optional dependency (`pip install .[ray]`), imported only when used.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from collections.abc import Callable, Iterator, Sequence
+from typing import TypeVar
+
+J = TypeVar("J")
+R = TypeVar("R")
+
+
+def connect_ray(address: str, num_cpus: int) -> None:
+    """Join the Ray cluster at `address` ('auto': the one `ray start` runs on this machine;
+    'local': start a private one with `num_cpus` CPUs); ValueError if there is none."""
+    try:
+        import ray
+    except ImportError as e:
+        raise ValueError(f"ray={address!r}: Ray is not installed; pip install '.[ray]'") from e
+    if ray.is_initialized():
+        return
+    try:
+        if address == "local":
+            ray.init(num_cpus=num_cpus, include_dashboard=False)
+        else:
+            ray.init(address=address)
+    except ConnectionError as e:
+        raise ValueError(
+            f"ray={address!r}: no Ray cluster reachable ({e}); start one with `ray start --head` "
+            "or use ray='local'"
+        ) from e
+
+
+def unordered_map(
+    fn: Callable[[J], R],
+    jobs: Sequence[J],
+    workers: int,
+    ray: str | None = None,
+    max_tasks_per_worker: int | None = None,
+) -> Iterator[R]:
+    """`fn(job)` for every job, yielded in order of completion: in `workers` processes, or
+    as Ray tasks of one CPU each (`ray`: see `connect_ray`). Either way each job runs in a
+    worker process, never in this one. `fn` must be a module-level function. A worker
+    process is replaced after `max_tasks_per_worker` jobs (memory)."""
+    if workers < 1:
+        raise ValueError(f"workers={workers}: must be >= 1")
+    if not jobs:
+        return
+    if ray is not None:
+        yield from _ray_map(fn, jobs, ray, workers, max_tasks_per_worker)
+    else:
+        ctx = mp.get_context("forkserver")
+        with ctx.Pool(min(workers, len(jobs)), maxtasksperchild=max_tasks_per_worker) as pool:
+            yield from pool.imap_unordered(fn, jobs)
+
+
+def _ray_map(
+    fn: Callable[[J], R], jobs: Sequence[J], address: str, workers: int, max_calls: int | None
+) -> Iterator[R]:
+    import ray
+
+    connect_ray(address, workers)
+    task = ray.remote(num_cpus=1, max_calls=max_calls or 0)(fn)
+    pending = [task.remote(j) for j in jobs]
+    try:
+        while pending:
+            done, pending = ray.wait(pending, num_returns=1)
+            yield ray.get(done[0])
+    finally:
+        for ref in pending:  # interrupted: do not leave the cluster busy
+            ray.cancel(ref, force=True)

@@ -1,0 +1,27 @@
+# The paper's benchmark (Table II, Table I, Fig. 4): every method row of the registry on the
+# first 25 hard test-split scenes, 3 trials each, 40 actions, the paper's constants.
+#   mem eval-planning --suite tasks/benchmark/paper.yaml --out runs/paper [--ray auto]
+# About 1,000 episodes x 40 actions: a night on 2 CPU cores, minutes on a cluster.
+# Keys: methods, seeds ('A-B', 'A,B' or a list), trials, budget, hard_scenes, episode
+# (EpisodeConfig fields). The RL rows' training constants (N_hist, theta_sem, theta_occ,
+# gamma_p, gamma_e, theta_p, theta_e, w1, w2) belong to their training, not to this file.
+methods:
+  - random-view
+  - pomdp-cnabu-view
+  - pomdp-cnabu-push
+  - pomdp-cnabu-push-tof
+  - pomdp-cnabu-informed
+  - pomdp-cnabu-informed-uo
+seeds: [200000, 200001, 200002, 200003, 200004, 200005]
+trials: 3
+budget: 40                # actions per episode (views + pushes)
+hard_scenes: true         # every seed must pass the hardness filter
+episode:
+  completion: 0.99        # no more pushes once 99 % of the map is certain (paper: 95 % -> 99 %)
+  selector:
+    delta_view: 2.0       # Delta_view: a push must promise this times the next-best view's gain
+  informed:
+    certain_threshold: 0.1   # semantic-uncertainty threshold of the push targets
+    max_targets: 5           # at most 5 push targets
+    sector_deg: 30.0         # 30 deg push sectors
+    k: [2.0, 3.0, 4.0, 5.0]  # corridor weights k1..k4

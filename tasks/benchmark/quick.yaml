@@ -1,0 +1,13 @@
+# A quick look at the benchmark (about 1 CPU-hour on 2 cores): the main methods on 6 hard
+# test-split scenes, 1 trial, 20 actions; episode settings at their defaults (the paper's
+# constants, as tasks/benchmark/paper.yaml pins them).
+#   mem eval-planning --suite tasks/benchmark/quick.yaml --out runs/quick [--workers 2 | --ray auto]
+methods:
+  - random-view
+  - pomdp-cnabu-view
+  - pomdp-cnabu-push
+  - pomdp-cnabu-informed
+seeds: [200000, 200001, 200002, 200003, 200004, 200005]
+trials: 1
+budget: 20
+hard_scenes: true
