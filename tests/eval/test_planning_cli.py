@@ -1,12 +1,11 @@
-"""`mem run` and `mem eval-planning`: the files and keys scripts read."""
+"""`mem run` and `mem report`'s paired per-scene comparison: files and keys scripts read."""
 
 import json
 
 import pytest
 
 from mem_maniskill.cli import main
-from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate, paired_differences
-from mem_maniskill.planning.loop import EpisodeConfig
+from mem_maniskill.eval.report import paired_differences
 
 SMALL = ["--episode.camera-width", "160", "--episode.camera-height", "120"]
 STEP_KEYS = {
@@ -15,8 +14,8 @@ STEP_KEYS = {
     "view_selection_s", "push_selection_s", "iteration_s",
 }  # fmt: skip
 SUMMARY_KEYS = {
-    "final_occ_miou", "final_sem_miou", "final_sem_miou_gt", "displacement_m", "num_pushes",
-    "collision",
+    "trial", "final_occ_miou", "final_sem_miou", "final_sem_miou_gt", "displacement_m",
+    "num_pushes", "collision",
     "view_selection_s", "push_selection_s", "iteration_s",
 }  # fmt: skip
 
@@ -45,49 +44,6 @@ def test_run_writes_steps_summary_and_video(tmp_path, capsys):
 def test_run_rejects_an_unknown_method(tmp_path):
     with pytest.raises(ValueError, match="method='nbv': allowed random-view, pomdp-cnabu-view"):
         main(["run", "--method", "nbv", "--out", str(tmp_path)])
-
-
-def test_eval_planning_aggregates_and_resumes(tmp_path):
-    cfg = EvalPlanningConfig(
-        methods=("random-view",),
-        seeds="200001,200002",
-        budget=2,
-        out=tmp_path,
-        workers=1,
-        episode=EpisodeConfig(camera_width=160, camera_height=120),
-    )
-    result = evaluate(cfg)
-    row = result["methods"]["random-view"]
-    assert row["episodes"] == 2 and row["seeds"] == [200001, 200002]
-    mean, std = row["final_sem_miou"]
-    assert 0.05 < mean <= 1 and std >= 0
-    assert row["final_sem_miou_gt"][0] >= mean
-    assert row["num_pushes"] == [0.0, 0.0] and row["collision_pct"] == 0.0
-    assert "| random-view |" in (tmp_path / "results.md").read_text()
-    hidden = result["hidden_fraction"]
-    assert set(hidden) == {"200001", "200002"} and all(0.0 < h < 0.8 for h in hidden.values())
-    assert result["occlusion_heavy_seeds"] and "random-view" in result["occlusion_heavy"]
-    assert set(result["per_scene"]["random-view"]) == {"200001", "200002"}
-    assert result["paired"] == {"all": {}, "occlusion_heavy": {}}  # no pushing method
-    assert (tmp_path / "miou_curves.png").stat().st_size > 5000
-    summary = tmp_path / "random-view" / "200001" / "summary.json"
-    stamp = summary.stat().st_mtime_ns
-    assert evaluate(cfg) == result  # finished episodes are not run again
-    assert summary.stat().st_mtime_ns == stamp
-    with pytest.raises(ValueError, match="method='x'"):
-        evaluate(EvalPlanningConfig(methods=("x",), out=tmp_path))
-
-
-def test_suite_yaml_sets_methods_seeds_budget(tmp_path):
-    cfg = EvalPlanningConfig(suite="tasks/planning_eval.yaml")
-    cfg.apply_suite()
-    assert cfg.budget == 40 and "pomdp-cnabu-informed" in cfg.methods
-    bad = tmp_path / "bad.yaml"
-    bad.write_text("budget: 3\nsteps: 4\n")
-    with pytest.raises(ValueError, match=r"unknown keys \['steps'\]"):
-        EvalPlanningConfig(suite=bad).apply_suite()
-    with pytest.raises(ValueError, match="budget: given both as a flag and in the suite"):
-        EvalPlanningConfig(suite="tasks/planning_eval.yaml", budget=5).apply_suite()
 
 
 def test_paired_differences_per_scene():

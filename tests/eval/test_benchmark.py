@@ -1,0 +1,117 @@
+"""`mem eval-planning` + `mem report` on real episodes: trials, the process pool and Ray give
+the same episodes, resume repeats nothing, a killed run completes on rerun."""
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from mem_maniskill.cli import main
+from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
+from mem_maniskill.planning.loop import EpisodeConfig
+
+SMALL = EpisodeConfig(camera_width=160, camera_height=120)
+TIMING = {"view_selection_s", "push_selection_s", "iteration_s", "seconds"}
+EPISODES = ("random-view/200001/0", "random-view/200001/1")
+
+
+def _suite(out, **kw) -> EvalPlanningConfig:
+    """Two episodes: random-view on one scene in trials 0 and 1, 2 actions each."""
+    kw = {"methods": ("random-view",), "seeds": "200001", "trials": 2, "budget": 2, **kw}
+    return EvalPlanningConfig(out=out, workers=2, episode=SMALL, **kw)
+
+
+def _read(out, episode: str) -> tuple[dict, list[dict]]:
+    summary = json.loads((out / episode / "summary.json").read_text())
+    steps = [json.loads(x) for x in (out / episode / "steps.jsonl").read_text().splitlines()]
+    return summary, steps
+
+
+def _untimed(d: dict) -> dict:
+    return {k: v for k, v in d.items() if k not in TIMING}
+
+
+@pytest.fixture(scope="module")
+def pool_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("pool")
+    return out, evaluate(_suite(out))
+
+
+def test_report_tables_and_curves(pool_run):
+    out, result = pool_run
+    assert result["episodes"] == {"finished": 2, "total": 2}
+    row = result["methods"]["random-view"]
+    assert (row["episodes"], row["trials"], row["seeds"]) == (2, 2, [200001])
+    assert 0.05 < row["sem_miou"]["mean"] <= 1 and row["sem_miou"]["std"] >= 0
+    assert row["num_push"] == {"mean": 0.0, "std": 0.0} and row["collision_pct"] == 0.0
+    assert row["push_selection_s"] is None and row["iteration_s"]["mean"] > 0
+    md = (out / "results.md").read_text()
+    assert "| random-view | " in md and "0.839 ± 0.002" in md  # the paper's Occ. mIoU beside
+    lines = list(csv.DictReader((out / "results.csv").open()))
+    assert lines[0]["method"] == "random-view" and lines[0]["scenes"] == "all"
+    assert float(lines[0]["sem_miou_mean"]) == row["sem_miou"]["mean"]
+    assert (out / "miou_curves.png").stat().st_size > 5000
+    assert len((out / "eval.log").read_text().splitlines()) == 3  # start + one per episode
+    # mem report DIR rebuilds the same numbers
+    main(["report", str(out)])
+    assert json.loads((out / "results.json").read_text()) == result
+
+
+def test_trials_differ_and_resume_runs_nothing(pool_run):
+    out, result = pool_run
+    (s0, steps0), (s1, steps1) = (_read(out, e) for e in EPISODES)
+    assert (s0["trial"], s1["trial"]) == (0, 1)
+    assert steps0[0]["position"] != steps1[0]["position"]  # random views of another trial
+    assert s0["config"]["trial"] == 0 and s0["config"]["episode"]["camera_width"] == 160
+    stamp = (out / EPISODES[0] / "summary.json").stat().st_mtime_ns
+    assert evaluate(_suite(out)) == result
+    assert (out / EPISODES[0] / "summary.json").stat().st_mtime_ns == stamp
+    with pytest.raises(ValueError, match=r"\(budget: 2 recorded, 3 now\)"):
+        evaluate(_suite(out, budget=3))
+
+
+def test_ray_gives_the_episodes_of_the_pool(pool_run, tmp_path):
+    pytest.importorskip("ray")
+    import ray
+
+    out, _ = pool_run
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        evaluate(_suite(tmp_path, ray="local"))
+    finally:
+        ray.shutdown()
+    for episode in EPISODES:
+        (a, steps_a), (b, steps_b) = _read(out, episode), _read(tmp_path, episode)
+        assert _untimed(a) == _untimed(b)
+        assert [_untimed(s) for s in steps_a] == [_untimed(s) for s in steps_b]
+    assert "on ray local" in (tmp_path / "eval.log").read_text()
+
+
+def test_killed_run_completes_on_rerun(tmp_path):
+    args = ["eval-planning", "--methods", "random-view", "--seeds", "200001,200002"]
+    args += ["--budget", "2", "--workers", "1", "--out", str(tmp_path)]
+    args += ["--episode.camera-width", "160", "--episode.camera-height", "120"]
+    code = "import sys; from mem_maniskill.cli import main; main(sys.argv[1:])"
+    proc = subprocess.Popen([sys.executable, "-c", code, *args], start_new_session=True)
+    first = [tmp_path / "random-view" / s / "0" / "summary.json" for s in ("200001", "200002")]
+    deadline = time.time() + 400
+    while not any(p.is_file() for p in first) and proc.poll() is None:
+        assert time.time() < deadline, "no episode finished"
+        time.sleep(0.5)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    done = [p for p in first if p.is_file()]
+    assert len(done) == 1  # killed with one episode of two finished
+    stamp = done[0].stat().st_mtime_ns
+    main(args)
+    assert done[0].stat().st_mtime_ns == stamp  # not repeated
+    result = json.loads((tmp_path / "results.json").read_text())
+    assert result["episodes"] == {"finished": 2, "total": 2}
+    log = (tmp_path / "eval.log").read_text()
+    assert "1 of 2 episodes to run" in log
+    assert sum(" steps (" in line for line in log.splitlines()) == 2  # each episode once

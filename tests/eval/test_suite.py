@@ -1,0 +1,128 @@
+"""Benchmark suites: the shipped suite files and every check that runs before any episode."""
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
+from mem_maniskill.eval.report import paper_values
+from mem_maniskill.eval.suite import (
+    EpisodeKey,
+    Suite,
+    check_folder,
+    config_difference,
+    pending_episodes,
+)
+from mem_maniskill.planning.loop import METHODS, EpisodeConfig, episode_seed
+
+PAPER_ROWS = {
+    "rl-cnabu-view", "rl-cnabu-view-privileged", "pomdp-cnabu-view", "random-view",
+    "rl-cnabu-push", "pomdp-cnabu-push", "pomdp-cnabu-push-tof", "pomdp-cnabu-informed",
+    "pomdp-cnabu-informed-uo",
+}  # fmt: skip
+
+
+def test_shipped_suites():
+    paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
+    assert (paper.name, paper.trials, paper.budget, paper.hard_scenes) == ("paper", 3, 40, True)
+    assert set(paper.methods) == set(METHODS)  # every method row of the registry
+    assert paper.episode.completion == 0.99 and paper.episode.informed.k == (2.0, 3.0, 4.0, 5.0)
+    quick = EvalPlanningConfig(suite="tasks/benchmark/quick.yaml").resolve()
+    assert quick.methods == (
+        "random-view", "pomdp-cnabu-view", "pomdp-cnabu-push", "pomdp-cnabu-informed",
+    )  # fmt: skip
+    assert (len(quick.seeds), quick.trials, quick.budget) == (6, 1, 20)
+    assert len(quick.episodes()) == 24 and len(paper.episodes()) == 3 * 6 * len(paper.methods)
+
+
+def test_paper_values_transcribe_tables_one_and_two():
+    rows = paper_values()
+    assert set(rows) == PAPER_ROWS and set(METHODS) <= PAPER_ROWS
+    assert rows["pomdp-cnabu-push"].sem_miou == [0.720, 0.019]
+    assert rows["pomdp-cnabu-push"].iteration_s == [40.093, 10.095]  # Table I
+    assert rows["rl-cnabu-push"].view_selection_s == [0.022, 0.001]
+    assert rows["pomdp-cnabu-informed-uo"].collision_pct == 9.33
+    assert rows["random-view"].mad_m is None  # "-" in Table II
+
+
+def test_suite_flags_and_yaml_do_not_mix(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("budget: 3\nsteps: 4\n")
+    with pytest.raises(ValueError, match=r"unknown keys \['steps'\]"):
+        EvalPlanningConfig(suite=bad).resolve()
+    with pytest.raises(ValueError, match="budget: given both as a flag and in the suite"):
+        EvalPlanningConfig(suite="tasks/benchmark/quick.yaml", budget=5).resolve()
+    paper = "tasks/benchmark/paper.yaml"
+    with pytest.raises(ValueError, match="episode.completion: given both"):
+        EvalPlanningConfig(suite=paper, episode=EpisodeConfig(completion=0.9)).resolve()
+    # a flag the suite leaves alone is kept
+    suite = EvalPlanningConfig(suite=paper, episode=EpisodeConfig(camera_width=160)).resolve()
+    assert suite.episode.camera_width == 160 and suite.episode.completion == 0.99
+
+
+def test_bad_input_is_refused_before_any_episode(tmp_path):
+    suite = tmp_path / "s.yaml"
+    suite.write_text("methods: [random-view, nbv]\nseeds: [200001]\n")
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match="method='nbv': allowed random-view, pomdp-cnabu-view"):
+        evaluate(EvalPlanningConfig(suite=suite, out=out))
+    cfg = EvalPlanningConfig(methods=("random-view",), seeds="200001", out=out)
+    with pytest.raises(ValueError, match="ray='10.255.255.1:6379': no Ray cluster reachable"):
+        evaluate(replace(cfg, ray="10.255.255.1:6379"))
+    assert not out.exists()  # nothing written, no episode run
+    with pytest.raises(ValueError, match="trials=0"):
+        evaluate(replace(cfg, trials=0))
+
+
+def _finished(out, key: EpisodeKey, config: dict) -> None:
+    key.folder(out).mkdir(parents=True)
+    (key.folder(out) / "summary.json").write_text(json.dumps({"config": config}))
+
+
+def test_results_folder_of_another_suite_or_config(tmp_path):
+    suite = Suite("quick", ("random-view",), [200001, 200002], trials=1, budget=2)
+    key = EpisodeKey("random-view", 200001, 0)
+    _finished(tmp_path, key, suite.episode_config(key))
+    with pytest.raises(ValueError, match="episodes without a suite.json"):
+        check_folder(tmp_path, suite)
+    (tmp_path / "suite.json").write_text(json.dumps(suite.to_json()))
+    check_folder(tmp_path, suite)
+    with pytest.raises(ValueError, match="holds results of suite 'quick', this is suite 'paper'"):
+        check_folder(tmp_path, Suite("paper", suite.methods, suite.seeds))
+    assert pending_episodes(tmp_path, suite) == [EpisodeKey("random-view", 200002, 0)]
+    longer = Suite("quick", suite.methods, suite.seeds, trials=1, budget=3)
+    with pytest.raises(ValueError, match=r"random-view/200001/0 \(budget: 2 recorded, 3 now\)"):
+        pending_episodes(tmp_path, longer)
+    assert len(pending_episodes(tmp_path, longer, rerun_changed=True)) == 2
+    small = Suite("quick", suite.methods, suite.seeds, 1, 2, EpisodeConfig(camera_width=160))
+    with pytest.raises(ValueError, match="episode.camera_width: 320 recorded, 160 now"):
+        pending_episodes(tmp_path, small)
+
+
+def test_config_difference_names_the_nested_field():
+    a = {"budget": 2, "episode": {"selector": {"delta_view": 2.0}}}
+    b = {"budget": 2, "episode": {"selector": {"delta_view": 1.0}}}
+    assert config_difference(a, b) == "episode.selector.delta_view: 2.0 recorded, 1.0 now"
+    assert config_difference(a, a) is None
+
+
+def test_episode_seed_per_trial():
+    assert episode_seed(200001, 0) == 200001  # one-trial runs keep their episodes
+    seeds = {episode_seed(s, t) for s in (200001, 200002) for t in range(3)}
+    assert len(seeds) == 6
+    with pytest.raises(ValueError, match="trial=-1"):
+        episode_seed(1, -1)
+
+
+def test_a_scene_that_is_not_hard_is_refused():
+    hardness = pytest.importorskip("mem_maniskill.eval.hardness")
+    from mem_maniskill.envs.shelf_env import make_shelf_env
+
+    env = make_shelf_env(obs_mode="none")
+    soft = next(s for s in range(200000, 200100) if not hardness.scene_hardness(env, s).hard)
+    env.close()
+    hard = hardness.hard_seeds("test", 1)
+    Suite("x", ("random-view",), hard, hard_scenes=True).validate()
+    with pytest.raises(ValueError, match=f"seeds: {soft} .* fail the hardness filter"):
+        Suite("x", ("random-view",), [*hard, soft], hard_scenes=True).validate()
