@@ -1,5 +1,6 @@
 """`mem eval-planning` + `mem report` on real episodes: trials, the process pool and Ray give
-the same episodes, resume repeats nothing, a killed run completes on rerun."""
+the same episodes (and the same `mem generate` data), resume repeats nothing, a killed run
+completes on rerun."""
 
 import csv
 import json
@@ -9,9 +10,12 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
 
 from mem_maniskill.cli import main
+from mem_maniskill.cnabu.data import read_shard
+from mem_maniskill.cnabu.generate import GenerateConfig, generate
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
 from mem_maniskill.planning.loop import EpisodeConfig
 
@@ -75,16 +79,18 @@ def test_trials_differ_and_resume_runs_nothing(pool_run):
         evaluate(_suite(out, budget=3))
 
 
-def test_ray_gives_the_episodes_of_the_pool(pool_run, tmp_path):
-    pytest.importorskip("ray")
-    import ray
-
-    out, _ = pool_run
+@pytest.fixture(scope="module")
+def ray_local():
+    """A local Ray instance of 2 CPUs (the jobs' `ray="local"` joins it)."""
+    ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False)
-    try:
-        evaluate(_suite(tmp_path, ray="local"))
-    finally:
-        ray.shutdown()
+    yield
+    ray.shutdown()
+
+
+def test_ray_gives_the_episodes_of_the_pool(pool_run, ray_local, tmp_path):
+    out, _ = pool_run
+    evaluate(_suite(tmp_path, ray="local"))
     for episode in EPISODES:
         (a, steps_a), (b, steps_b) = _read(out, episode), _read(tmp_path, episode)
         assert _untimed(a) == _untimed(b)
@@ -115,3 +121,15 @@ def test_killed_run_completes_on_rerun(tmp_path):
     log = (tmp_path / "eval.log").read_text()
     assert "1 of 2 episodes to run" in log
     assert sum(" steps (" in line for line in log.splitlines()) == 2  # each episode once
+
+
+@pytest.mark.slow  # two env start-ups and a scene: minutes on a busy 2-core machine
+def test_generate_on_ray_gives_the_data_of_the_pool(ray_local, tmp_path):
+    base = dict(split="val", scenes=1, views=2, max_tries=20, camera_width=160, camera_height=120)
+    generate(GenerateConfig(out=tmp_path / "pool", workers=1, **base))
+    generate(GenerateConfig(out=tmp_path / "ray", ray="local", **base))
+    (_, [a]), (_, [b]) = (read_shard(tmp_path / d / "shard_00000.h5") for d in ("pool", "ray"))
+    assert a.seed == b.seed and a.num_views == b.num_views == 2
+    for name in ("gt_occupancy", "gt_semantics", "ev_occupied", "ev_free", "ev_semantic"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.actions, b.actions)
