@@ -94,7 +94,7 @@ def _view_vig() -> VIGConfig:
 
 @dataclass
 class EpisodeConfig:
-    """Everything of an episode except the scene seed, the method and the budget."""
+    """Everything of an episode except the scene seed, the method, the trial and the budget."""
 
     camera_width: int = 320
     camera_height: int = 240
