@@ -6,16 +6,15 @@ loaded with `ShelfTaskConfig.from_yaml`. Every number of the world is a field he
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import yaml
 
 from mem_maniskill.envs.catalogue import CATALOGUE
+from mem_maniskill.fileio import config_from_dict
 
 
 @dataclass
@@ -166,7 +165,7 @@ class ShelfTaskConfig:
         """Load a task spec; unknown keys raise ValueError naming the key and allowed ones."""
         with open(path) as f:
             data = yaml.safe_load(f) or {}
-        return _from_dict(cls, data, prefix="").validate()
+        return config_from_dict(cls, data).validate()
 
     @classmethod
     def default(cls) -> ShelfTaskConfig:
@@ -180,43 +179,3 @@ def tasks_dir() -> Path:
     if not d.is_dir():
         raise FileNotFoundError(f"task spec folder {d} not found; set MEM_TASKS_DIR")
     return d
-
-
-def _from_dict(cls: type, data: dict[str, Any], prefix: str) -> Any:
-    if not isinstance(data, dict):
-        raise ValueError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    unknown = set(data) - set(fields)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(fields)}"
-        )
-    kwargs = {}
-    for name, value in data.items():
-        default = getattr(cls(), name)
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, prefix=f"{prefix}{name}.")
-        elif isinstance(default, tuple):
-            if not isinstance(value, list | tuple) or len(value) != len(default):
-                raise ValueError(
-                    f"{prefix}{name}={value!r}: expected a list of {len(default)} numbers"
-                )
-            kwargs[name] = tuple(_scalar(f"{prefix}{name}", v, d) for v, d in zip(value, default))
-        else:
-            kwargs[name] = _scalar(f"{prefix}{name}", value, default)
-    return cls(**kwargs)
-
-
-def _scalar(key: str, value: Any, default: Any) -> Any:
-    """`value` as the type of `default` (bool, int, float or str), or ValueError naming `key`."""
-    kind = type(default)
-    number = isinstance(value, int | float) and not isinstance(value, bool)
-    ok = {
-        bool: isinstance(value, bool),
-        int: number and float(value).is_integer(),
-        float: number,
-        str: isinstance(value, str),
-    }[kind]
-    if not ok:
-        raise ValueError(f"{key}={value!r}: expected {kind.__name__}")
-    return kind(value)
