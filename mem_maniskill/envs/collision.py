@@ -62,15 +62,42 @@ class CollisionWorld:
         rot = self.pose[:, :3, :3].float()
         trans = self.pose[:, :3, 3].float()
         local = torch.einsum("...kj,kji->...ki", points[..., None, :] - trans, rot)
-        half = self.size.float() / 2
-        q = local.abs() - half
-        box = q.clamp(min=0).norm(dim=-1) + q.max(dim=-1).values.clamp(max=0)
-        radial = local[..., :2].norm(dim=-1) - half[:, 0]
-        axial = local[..., 2].abs() - half[:, 2]
-        d2 = torch.stack([radial, axial], dim=-1)
-        cyl = d2.clamp(min=0).norm(dim=-1) + d2.max(dim=-1).values.clamp(max=0)
-        return torch.where(self.kind == CYLINDER, cyl, box)
+        return _primitive_distance(local, self.size.float() / 2, self.kind)
 
     def clearance(self, centers: torch.Tensor, radii: torch.Tensor) -> torch.Tensor:
         """Distance [..., S, K] between spheres (centres [..., S, 3], radii [S]) and obstacles."""
         return self.signed_distance(centers) - radii[:, None]
+
+    def within(self, centers: torch.Tensor, radii: torch.Tensor, margin: float) -> torch.Tensor:
+        """[..., S, K]: sphere (centres [..., S, 3], radii [S]) closer than `margin` to obstacle.
+
+        Equal to `clearance(...) < margin`, but only pairs whose bounding spheres come that
+        close get the exact distance (most pairs of a collision check are far apart).
+        """
+        k_all = len(self.kind)
+        flat = centers.reshape(-1, 3).float()
+        r = radii.float().repeat(flat.shape[0] // max(len(radii), 1))
+        bound = self.size.float().norm(dim=-1) / 2
+        trans = self.pose[:, :3, 3].float()
+        rough = torch.cdist(flat, trans) - bound - r[:, None]
+        i, k = torch.nonzero(rough < margin, as_tuple=True)
+        out = torch.zeros(flat.shape[0], k_all, dtype=torch.bool, device=flat.device)
+        if len(i):
+            rot = self.pose[k, :3, :3].float()
+            local = ((flat[i] - trans[k])[:, None, :] @ rot)[:, 0]
+            d = _primitive_distance(local, self.size[k].float() / 2, self.kind[k]) - r[i]
+            out[i, k] = d < margin
+        return out.view(*centers.shape[:-1], k_all)
+
+
+def _primitive_distance(
+    local: torch.Tensor, half: torch.Tensor, kind: torch.Tensor
+) -> torch.Tensor:
+    """Signed distance of points in each primitive's frame (boxes and z-axis cylinders)."""
+    q = local.abs() - half
+    box = q.clamp(min=0).norm(dim=-1) + q.max(dim=-1).values.clamp(max=0)
+    radial = local[..., :2].norm(dim=-1) - half[..., 0]
+    axial = local[..., 2].abs() - half[..., 2]
+    d2 = torch.stack([radial, axial], dim=-1)
+    cyl = d2.clamp(min=0).norm(dim=-1) + d2.max(dim=-1).values.clamp(max=0)
+    return torch.where(kind == CYLINDER, cyl, box)

@@ -1,9 +1,13 @@
-"""UR5 kinematics in torch: forward kinematics, batched damped-least-squares IK, and a
-sphere model of the arm for collision checks (batched, CPU or CUDA).
+"""UR5 kinematics in torch: forward kinematics, the closed-form (8-branch) IK, batched
+damped-least-squares IK, and a sphere model of the arm for collision checks (batched, CPU or
+CUDA).
 
 FK and Jacobians come from pytorch_kinematics on the same merged URDF SAPIEN loads, so the
-camera pose computed here is the pose of the simulated camera link. The collision spheres
-are fitted to the UR5's own collision meshes (and the pusher's boxes) at start-up.
+camera pose computed here is the pose of the simulated camera link. The analytic IK uses the
+UR's DH parameters read from that URDF's joint origins (Hawkins, "Analytic Inverse Kinematics
+for the Universal Robots UR-5/UR-10 Arms", 2013); the fixed transforms between the DH frames
+and the URDF's base and end links are calibrated against the FK at start-up. The collision
+spheres are fitted to the UR5's own collision meshes (and the pusher's boxes) at start-up.
 """
 
 from __future__ import annotations
@@ -76,6 +80,100 @@ class IKResult:
     pos_error: torch.Tensor
     rot_error: torch.Tensor
     converged: torch.Tensor
+
+
+@dataclass(frozen=True)
+class URDH:
+    """Standard DH lengths of a UR arm (m): alpha = (pi/2, 0, 0, pi/2, -pi/2, 0)."""
+
+    d1: float
+    a2: float
+    a3: float
+    d4: float
+    d5: float
+    d6: float
+
+    @classmethod
+    def from_urdf(cls, text: str, flange_joint: str = "flange_gripper_joint") -> URDH:
+        """Read the DH lengths from the joint origins of a ROS-style UR URDF."""
+        joints = {j.get("name"): j for j in ET.fromstring(text).findall("joint")}
+
+        def xyz(name: str) -> list[float]:
+            return [float(v) for v in joints[name].find("origin").get("xyz").split()]
+
+        return cls(
+            d1=xyz("shoulder_pan_joint")[2],
+            a2=-xyz("elbow_joint")[2],
+            a3=-xyz("wrist_1_joint")[2],
+            d4=xyz("shoulder_lift_joint")[1] + xyz("elbow_joint")[1] + xyz("wrist_2_joint")[1],
+            d5=xyz("wrist_3_joint")[2],
+            d6=xyz(flange_joint)[1],
+        )
+
+    def forward(self, q: torch.Tensor) -> torch.Tensor:
+        """DH flange poses [M, 4, 4] in the DH base frame for joints q [M, 6]."""
+        d = (self.d1, 0.0, 0.0, self.d4, self.d5, self.d6)
+        a = (0.0, self.a2, self.a3, 0.0, 0.0, 0.0)
+        alpha = (math.pi / 2, 0.0, 0.0, math.pi / 2, -math.pi / 2, 0.0)
+        t = torch.eye(4, dtype=q.dtype, device=q.device).repeat(q.shape[0], 1, 1)
+        for i in range(6):
+            t = t @ _dh(q[:, i], d[i], a[i], alpha[i])
+        return t
+
+    def inverse(self, t06: torch.Tensor) -> torch.Tensor:
+        """All 8 closed-form solutions [M, 8, 6] for DH flange poses [M, 4, 4] (NaN where a
+        branch has none). Branch order: shoulder (2) x wrist (2) x elbow (2)."""
+        m = t06.shape[0]
+        r, p = t06[:, :3, :3], t06[:, :3, 3]
+        p05 = p - self.d6 * r[:, :, 2]
+        psi = torch.atan2(p05[:, 1], p05[:, 0])
+        ratio = self.d4 / p05[:, :2].norm(dim=-1)
+        phi = torch.where(ratio.abs() <= 1, torch.acos(ratio.clamp(-1, 1)), torch.nan)
+        q1 = torch.stack([psi + phi, psi - phi], 1) + math.pi / 2  # [M, 2]
+        s1, c1 = q1.sin(), q1.cos()
+        c5 = (p[:, None, 0] * s1 - p[:, None, 1] * c1 - self.d4) / self.d6
+        a5 = torch.where(c5.abs() <= 1 + 1e-9, torch.acos(c5.clamp(-1, 1)), torch.nan)
+        q5 = torch.stack([a5, -a5], 2)  # [M, 2, 2]
+        q1 = q1[:, :, None].expand(m, 2, 2)
+        s1, c1, s5 = q1.sin(), q1.cos(), q5.sin()
+        # theta6 from frame 0's x and y axes seen from frame 6 (rows of R); free when s5 = 0.
+        sin6 = (-r[:, None, None, 0, 1] * s1 + r[:, None, None, 1, 1] * c1) / s5
+        cos6 = (r[:, None, None, 0, 0] * s1 - r[:, None, None, 1, 0] * c1) / s5
+        q6 = torch.where(s5.abs() > 1e-9, torch.atan2(sin6, cos6), torch.zeros_like(s5))
+        flat = lambda x: x.reshape(m * 4)  # noqa: E731
+        t01 = _dh(flat(q1), self.d1, 0.0, math.pi / 2)
+        t45 = _dh(flat(q5), self.d5, 0.0, -math.pi / 2)
+        t56 = _dh(flat(q6), self.d6, 0.0, 0.0)
+        t06r = t06[:, None].expand(m, 4, 4, 4).reshape(m * 4, 4, 4)
+        t14 = torch.linalg.inv(t01) @ t06r @ torch.linalg.inv(t45 @ t56)
+        # Planar two-link problem of shoulder lift and elbow in frame 1's xy plane.
+        x, y = t14[:, 0, 3], t14[:, 1, 3]
+        c3 = (x * x + y * y - self.a2**2 - self.a3**2) / (2 * self.a2 * self.a3)
+        a3 = torch.where(c3.abs() <= 1 + 1e-9, torch.acos(c3.clamp(-1, 1)), torch.nan)
+        q3 = torch.stack([a3, -a3], 1)  # [4M, 2]
+        q2 = torch.atan2(y, x)[:, None] - torch.atan2(
+            self.a3 * q3.sin(), self.a2 + self.a3 * q3.cos()
+        )
+        t13 = _dh(q2.flatten(), 0.0, self.a2, 0.0) @ _dh(q3.flatten(), 0.0, self.a3, 0.0)
+        t34 = torch.linalg.inv(t13) @ t14.repeat_interleave(2, 0)
+        q4 = torch.atan2(t34[:, 1, 0], t34[:, 0, 0]).view(m * 4, 2)
+        rep = lambda x: flat(x)[:, None].expand(m * 4, 2)  # noqa: E731
+        q = torch.stack([rep(q1), q2, q3, q4, rep(q5), rep(q6)], -1)
+        return _wrap(q.reshape(m, 8, 6))
+
+
+def _dh(theta: torch.Tensor, d: float, a: float, alpha: float) -> torch.Tensor:
+    """DH link transforms Rz(theta) Tz(d) Tx(a) Rx(alpha), [N, 4, 4]."""
+    c, s = theta.cos(), theta.sin()
+    ca, sa = math.cos(alpha), math.sin(alpha)
+    zero, one = torch.zeros_like(c), torch.ones_like(c)
+    rows = [
+        [c, -s * ca, s * sa, a * c],
+        [s, c * ca, -c * sa, a * s],
+        [zero, zero + sa, zero + ca, zero + d],
+        [zero, zero, zero, one],
+    ]
+    return torch.stack([torch.stack(r, -1) for r in rows], -2)
 
 
 def _link_points(link: ET.Element) -> np.ndarray:
@@ -165,6 +263,11 @@ class UR5Kinematics:
         self.sphere_radii = torch.tensor(radii, dtype=torch.float32, device=self.device)
         self.sphere_link = torch.tensor(owner, device=self.device)
         self._self_pairs = self._self_collision_pairs()
+        self.sphere_cluster, self.cluster_centers, self.cluster_radii = self._clusters()
+        self.cluster_link = torch.zeros_like(self.cluster_radii, dtype=torch.long)
+        self.cluster_link[self.sphere_cluster] = self.sphere_link
+        self.dh = URDH.from_urdf(text)
+        self._dh_base, self._dh_tool = self._calibrate_dh()
 
     def _self_collision_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
         disabled = {frozenset(p) for p in srdf_disabled_pairs()}
@@ -181,6 +284,43 @@ class UR5Kinematics:
         a, b = torch.nonzero(pair, as_tuple=True)
         return a.to(self.device), b.to(self.device)
 
+    def _clusters(self, cell: float = 0.1) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Groups of nearby spheres of one link (per `cell`-sized block of the link frame),
+        each enclosed by one sphere: the broad phase of the collision checks. Returns the
+        cluster of each sphere [S], cluster centres [C, 3] (link frame) and radii [C]."""
+        keys = torch.cat(
+            [self.sphere_link[:, None].cpu(), torch.floor(self.sphere_centers.cpu() / cell)], 1
+        )
+        _, owner = torch.unique(keys, dim=0, return_inverse=True)
+        owner = owner.to(self.device)
+        centers, radii = [], []
+        for k in range(int(owner.max()) + 1):
+            c, r = self.sphere_centers[owner == k], self.sphere_radii[owner == k]
+            mid = ((c - r[:, None]).amin(0) + (c + r[:, None]).amax(0)) / 2
+            centers.append(mid)
+            radii.append(((c - mid).norm(dim=-1) + r).max())
+        return owner, torch.stack(centers), torch.stack(radii)
+
+    def _calibrate_dh(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Fixed transforms with FK(q) = base @ DH(q) @ tool, checked on random joints.
+
+        The ROS URDF's base_link is the DH base turned by 0 or pi about z (which one is
+        found here); the tool transform takes the DH flange to the end link.
+        """
+        g = torch.Generator().manual_seed(0)
+        q = (torch.rand(64, 6, generator=g, dtype=torch.float64) * 2 - 1) * math.pi
+        fk = self.end_pose(q.float()).double().cpu()
+        dh = self.dh.forward(q)
+        for yaw in (0.0, math.pi):
+            base = torch.eye(4, dtype=torch.float64)
+            base[:2, :2] = torch.tensor(
+                [[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]]
+            )
+            tool = torch.linalg.inv(dh[0]) @ torch.linalg.inv(base) @ fk[0]
+            if float((base @ dh @ tool - fk).abs().max()) < 1e-5:
+                return base.to(self.device), tool.to(self.device)
+        raise RuntimeError("the URDF's UR5 chain does not match its DH parameters")
+
     def link_poses(self, q: torch.Tensor) -> torch.Tensor:
         """Base-frame poses [M, len(LINKS), 4, 4] of the collision links."""
         fk = self.chain.forward_kinematics(q.to(self.device).float(), end_only=False)
@@ -192,19 +332,63 @@ class UR5Kinematics:
 
     def spheres(self, q: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Collision sphere centres [M, S, 3] in the base frame and radii [S]."""
-        poses = self.link_poses(q)[:, self.sphere_link]  # [M, S, 4, 4]
+        return self._spheres_at(self.link_poses(q))
+
+    def _spheres_at(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        poses = link_poses[:, self.sphere_link]  # [M, S, 4, 4]
         c = (poses[..., :3, :3] @ self.sphere_centers[None, :, :, None])[..., 0] + poses[..., :3, 3]
         return c, self.sphere_radii
 
-    def self_collision(self, q: torch.Tensor, margin: float = 0.0) -> torch.Tensor:
-        """True [M] where two non-adjacent links (SRDF exclusions honoured) overlap."""
-        c, r = self.spheres(q)
+    def cluster_spheres(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Broad-phase cluster spheres [M, C, 3] in the base frame and radii [C]."""
+        poses = link_poses[:, self.cluster_link]
+        c = (poses[..., :3, :3] @ self.cluster_centers[None, :, :, None])[..., 0]
+        return c + poses[..., :3, 3], self.cluster_radii
+
+    def self_collision(
+        self,
+        q: torch.Tensor,
+        margin: float = 0.0,
+        broad_phase: bool = True,
+        link_poses: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """True [M] where two non-adjacent links (SRDF exclusions honoured) overlap.
+
+        `broad_phase`: test only sphere pairs whose clusters come within `margin` somewhere in
+        the batch (the same answer, far fewer pairs). `link_poses`: `link_poses(q)` if known.
+        """
+        poses = self.link_poses(q) if link_poses is None else link_poses
+        c, r = self._spheres_at(poses)
         a, b = self._self_pairs
+        if broad_phase:
+            cc, cr = self.cluster_spheres(poses)
+            gap = torch.cdist(cc, cc) - cr[:, None] - cr[None, :]
+            near = (gap < margin).any(dim=0)
+            keep = near[self.sphere_cluster[a], self.sphere_cluster[b]]
+            a, b = a[keep], b[keep]
         d = (c[:, a] - c[:, b]).norm(dim=-1) - r[a] - r[b]
         return (d < margin).any(dim=-1)
 
     def within_limits(self, q: torch.Tensor) -> torch.Tensor:
         return ((q >= self.limits[:, 0] - 1e-6) & (q <= self.limits[:, 1] + 1e-6)).all(dim=-1)
+
+    def analytic_ik(self, target: torch.Tensor, tol: float = 1e-5) -> IKResult:
+        """The 8 closed-form solutions for every target pose: target [M, 4, 4] base-frame
+        end-link poses -> IKResult with [M, 8] branches (not converged where a branch does not
+        exist). Solved in float64; solutions wrapped to (-pi, pi]."""
+        t = target.to(self.device).double()
+        flange = torch.linalg.inv(self._dh_base) @ t @ torch.linalg.inv(self._dh_tool)
+        q = self.dh.inverse(flange)  # [M, 8, 6]
+        m = q.shape[0]
+        exists = torch.isfinite(q).all(dim=-1)
+        q = torch.where(exists[..., None], q, torch.zeros_like(q))
+        reached = self._dh_base @ self.dh.forward(q.reshape(m * 8, 6)) @ self._dh_tool
+        reached = reached.view(m, 8, 4, 4)
+        tgt = t[:, None].expand_as(reached)
+        e_pos = (tgt[..., :3, 3] - reached[..., :3, 3]).norm(dim=-1)
+        e_rot = _rot_error(tgt[..., :3, :3], reached[..., :3, :3]).norm(dim=-1)
+        conv = exists & (e_pos < tol) & (e_rot < 10 * tol)
+        return IKResult(q.float(), e_pos.float(), e_rot.float(), conv)
 
     def ik(
         self,

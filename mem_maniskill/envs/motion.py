@@ -1,6 +1,9 @@
 """Arm motion: end-link pose (camera look-at or pusher tool) -> UR5 IK -> collision-checked
 joint path.
 
+IK is the UR5's closed form (8 branches, tried nearest to the current configuration first);
+the damped-least-squares solver from many seeds is the reference it replaced (`ik="iterative"`).
+
 A camera pose is a position and a look-at target (DESIGN.md section 6); the image stays
 upright (camera up axis in the plane of world z). Feasible means: an IK solution within the
 joint limits, and a straight joint-space path to it along which no collision sphere of the
@@ -12,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import torch
 
@@ -75,8 +79,19 @@ class MotionConfig:
     """Joint-space resolution of the path collision check (rad)."""
     waypoints: int = 8
     """Waypoints of the returned path (what the video shows)."""
+    ik: Literal["analytic", "iterative"] = "analytic"
+    """Closed-form IK (8 branches), or the reference: damped least squares from seeds."""
     num_seeds: int = 24
-    """IK seeds besides the current configuration."""
+    """Iterative IK: seeds besides the current configuration."""
+    broad_phase: bool = True
+    """Cull sphere tests by per-link bounding spheres first (exact; False is the reference)."""
+
+    def validate(self) -> MotionConfig:
+        if self.ik not in ("analytic", "iterative"):
+            raise ValueError(f"motion.ik={self.ik!r}: allowed 'analytic', 'iterative'")
+        if self.max_joint_step <= 0:
+            raise ValueError(f"motion.max_joint_step={self.max_joint_step}: must be > 0")
+        return self
 
 
 class MotionPlanner:
@@ -85,7 +100,7 @@ class MotionPlanner:
 
     def __init__(self, device: str | torch.device = "cpu", config: MotionConfig | None = None):
         self.kin = {name: ur5_kinematics(str(device), name) for name in END_LINKS}
-        self.cfg = config or MotionConfig()
+        self.cfg = (config or MotionConfig()).validate()
         self.seeds = ik_seeds(self.cfg.num_seeds, device)
 
     def path_collision(
@@ -93,19 +108,30 @@ class MotionPlanner:
     ) -> tuple[bool, str]:
         """Whether any configuration of `path` [T, 6] collides; the first obstacle's name."""
         kin = self.kin[CAMERA_LINK]
-        centers, radii = kin.spheres(path)
-        clear = world.clearance(centers, radii)  # [T, S, K]
+        margin = self.cfg.margin if margin is None else margin
+        poses = kin.link_poses(path)
         # Base and shoulder stand on the pedestal; the upper arm (lift limited to above
         # horizontal) passes its top edge only within the conservative sphere padding.
-        on_base = kin.sphere_link <= 2
-        pedestal = torch.tensor([n == "pedestal" for n in world.names], device=clear.device)
+        pedestal = torch.tensor([n == "pedestal" for n in world.names], device=path.device)
         ped_cols = pedestal[world.group]
-        clear = torch.where(on_base[None, :, None] & ped_cols[None, None, :], torch.inf, clear)
-        hit = clear < (self.cfg.margin if margin is None else margin)
+        sel = torch.ones_like(kin.sphere_link, dtype=torch.bool)
+        if self.cfg.broad_phase:
+            # Only spheres whose cluster comes near an obstacle are tested one by one.
+            cc, cr = kin.cluster_spheres(poses)
+            near = world.within(cc, cr, margin)  # [T, C, K]
+            near &= ~((kin.cluster_link <= 2)[None, :, None] & ped_cols[None, None, :])
+            sel = near.any(dim=2).any(dim=0)[kin.sphere_cluster]
+        centers, radii = kin._spheres_at(poses)
+        if self.cfg.broad_phase:
+            hit = world.within(centers[:, sel], radii[sel], margin)  # [T, S', K]
+        else:
+            hit = world.clearance(centers, radii) < margin
+        on_base = kin.sphere_link[sel] <= 2
+        hit &= ~(on_base[None, :, None] & ped_cols[None, None, :])
         if bool(hit.any()):
             k = int(torch.nonzero(hit.any(dim=0).any(dim=0))[0])
             return True, "collision:" + world.names[int(world.group[k])]
-        if bool(kin.self_collision(path).any()):
+        if bool(kin.self_collision(path, broad_phase=self.cfg.broad_phase, link_poses=poses).any()):
             return True, "self_collision"
         return False, "ok"
 
@@ -128,8 +154,10 @@ class MotionPlanner:
     ) -> tuple[torch.Tensor, str]:
         """IK solutions [N, 6] for a world pose, nearest to `current` first; reason if none."""
         kin = self.kin[end_link]
-        seeds = torch.cat([current[None], self.seeds], dim=0)
-        sol = kin.ik(pose[None], seeds)
+        if self.cfg.ik == "analytic":
+            sol = kin.analytic_ik(pose[None])
+        else:
+            sol = kin.ik(pose[None], torch.cat([current[None], self.seeds], dim=0))
         q, conv = sol.qpos[0], sol.converged[0]
         if not bool(conv.any()):
             return q[:0], "unreachable"

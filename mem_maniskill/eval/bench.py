@@ -109,7 +109,11 @@ def bench_fusion(cfg) -> dict:
 
 def bench_env(cfg) -> dict:
     """Reset (scene rebuild + settling) time, and seconds per camera move (plan + execute) and
-    per render of the wrist camera, at the configured camera resolution."""
+    per render of the wrist camera, at the configured camera resolution. Planning is timed
+    against the reference planner (iterative IK from 25 seeds, every sphere pair tested) on
+    the same requests; both must agree on feasibility."""
+    from mem_maniskill.envs.motion import MotionConfig, MotionPlanner
+
     env = make_shelf_env()
     u = env.unwrapped
     resets = []
@@ -117,13 +121,19 @@ def bench_env(cfg) -> dict:
         t = time.perf_counter()
         env.reset(seed=cfg.seed + s)
         resets.append(time.perf_counter() - t)
-    plan, move, render, feasible = [], [], [], 0
+    reference = MotionPlanner(u.device, MotionConfig(ik="iterative", broad_phase=False))
+    plan, plan_ref, move, render, feasible, agree = [], [], [], [], 0, 0
     views = view_sequence("fixed", u.task_config.shelf, cfg.seed)
     for _ in range(cfg.frames):
         position, target = next(views)
         t = time.perf_counter()
-        u.plan_camera_move(position, target)
+        ours = u.plan_camera_move(position, target)
         plan.append(time.perf_counter() - t)
+        qpos, world = u.agent.robot.get_qpos()[0], u.collision_world()
+        t = time.perf_counter()
+        ref = reference.plan_look_at(qpos, position, target, world)
+        plan_ref.append(time.perf_counter() - t)
+        agree += ours.feasible == ref.feasible
         t = time.perf_counter()
         feasible += u.move_camera(position[None], target[None])[0].feasible
         move.append(time.perf_counter() - t)
@@ -133,7 +143,10 @@ def bench_env(cfg) -> dict:
     env.close()
     return {
         "reset_s": round(float(np.mean(resets)), 3),
-        "plan_s": round(float(np.mean(plan)), 3),
+        "plan_s": round(float(np.mean(plan)), 4),
+        "plan_reference_s": round(float(np.mean(plan_ref)), 4),
+        "plan_speedup": round(float(np.mean(plan_ref) / np.mean(plan)), 1),
+        "feasibility_agrees_with_reference": int(agree),
         "move_s": round(float(np.mean(move)), 3),
         "render_s": round(float(np.mean(render)), 3),
         "step_s": round(float(np.mean(move) + np.mean(render)), 3),
