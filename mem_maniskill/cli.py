@@ -17,6 +17,7 @@ from mem_maniskill.eval.planning_eval import EvalPlanningConfig
 from mem_maniskill.eval.push_eval import EvalPushConfig
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
+from mem_maniskill.rl.train import TrainNBVConfig
 
 
 @dataclass
@@ -31,14 +32,17 @@ class SceneConfig:
 
 @dataclass
 class BenchConfig:
-    """`mem bench fusion|env|vig|plan`: timings compared against a reference in the same run."""
+    """`mem bench fusion|env|vig|plan|nbv-env`: timings compared against a reference in the
+    same run."""
 
-    what: tyro.conf.Positional[Literal["fusion", "env", "vig", "plan"]]
-    """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves;
-    vig: batched VIG of the 300 fixed views vs a per-ray reference; plan: view-selection,
-    push-selection and iteration seconds of every method on one scene."""
+    what: tyro.conf.Positional[Literal["fusion", "env", "vig", "plan", "nbv-env"]]
+    """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves
+    (planner vs the reference planner); vig: batched VIG of the 300 fixed views vs a per-ray
+    reference; plan: view-selection, push-selection and iteration seconds of every method on
+    one scene; nbv-env: MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling)."""
     frames: int = 10
-    """Frames (fusion) or camera moves (env) to time; vig: reference views = frames // 5."""
+    """Frames (fusion) or camera moves (env) to time; vig: reference views = frames // 5;
+    nbv-env: steps per process."""
     stride: int = 16
     """vig: pixel stride of the cast rays."""
     seed: int = 3
@@ -92,7 +96,13 @@ def demo(cfg: DemoConfig) -> None:
 def bench(cfg: BenchConfig) -> None:
     from mem_maniskill.eval import bench as b
 
-    jobs = {"fusion": b.bench_fusion, "env": b.bench_env, "vig": b.bench_vig, "plan": b.bench_plan}
+    jobs = {
+        "fusion": b.bench_fusion,
+        "env": b.bench_env,
+        "vig": b.bench_vig,
+        "plan": b.bench_plan,
+        "nbv-env": b.bench_nbv_env,
+    }
     result = jobs[cfg.what](cfg)
     print(json.dumps(result, indent=1))
 
@@ -111,6 +121,14 @@ def train_cnabu(cfg: TrainConfig) -> None:
     print(
         json.dumps({"out": result["out"], "best_val": result["best_val"], **result["history"][-1]})
     )
+
+
+def train_nbv(cfg: TrainNBVConfig) -> None:
+    from mem_maniskill.rl.train import train
+
+    result = train(cfg)
+    last = result["eval"][-1] if result["eval"] else {}
+    print(json.dumps({"out": result["out"], "steps": result["steps"], **last}))
 
 
 def eval_belief(cfg: EvalBeliefConfig) -> None:
@@ -191,6 +209,7 @@ COMMANDS = {
     "demo": (DemoConfig, demo),
     "generate": (GenerateConfig, generate),
     "train-cnabu": (TrainConfig, train_cnabu),
+    "train-nbv": (TrainNBVConfig, train_nbv),
     "eval-belief": (EvalBeliefConfig, eval_belief),
     "eval-push-model": (EvalPushConfig, eval_push_model),
     "eval-reveal": (EvalRevealConfig, eval_reveal),

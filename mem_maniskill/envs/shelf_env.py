@@ -335,7 +335,8 @@ class MEMShelfEnv(BaseEnv):
     # ------------------------------------------------------------------ camera
     def camera_frame(self, obs: dict | None = None) -> dict[str, torch.Tensor]:
         """Wrist camera frame in the mapping contract: depth [B,H,W] m, labels [B,H,W] class ids
-        (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb."""
+        (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb
+        (None in an obs mode without colour)."""
         if obs is None:
             obs = self.get_obs()
         data = obs["sensor_data"][CAMERA]
@@ -352,7 +353,7 @@ class MEMShelfEnv(BaseEnv):
             "instances": instances,
             "intrinsics": param["intrinsic_cv"].float(),
             "cam_to_world": cam2world,
-            "rgb": data["rgb"],
+            "rgb": data.get("rgb"),  # None when the obs mode renders no colour
         }
 
     def plan_camera_move(self, position, target, env_index: int = 0) -> ArmMove:

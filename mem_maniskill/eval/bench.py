@@ -217,3 +217,47 @@ def bench_plan(cfg) -> dict:
             for k in ("view_selection_s", "push_selection_s", "iteration_s")
         }
     return out
+
+
+def _nbv_steps(steps: int, seed: int) -> tuple[float, float]:
+    """(steps/s, reset s) of one MEM-ShelfNBV-v1 process taking random views."""
+    from mem_maniskill.rl.train import make_nbv_env
+
+    torch.set_num_threads(1)
+    env = make_nbv_env(budget=steps + 1, reward="uncertainty")
+    env.reset(seed=seed)
+    env.step(env.action_space.sample())  # first render compiles the pipeline
+    t = time.perf_counter()
+    env.reset(seed=seed + 1)
+    reset = time.perf_counter() - t
+    env.action_space.seed(seed)
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.step(env.action_space.sample())
+    rate = steps / (time.perf_counter() - t)
+    env.close()
+    return rate, reset
+
+
+def bench_nbv_env(cfg) -> dict:
+    """MEM-ShelfNBV-v1 env steps/s (random actions, belief by the observation CNABU) in one
+    process and in two at once (forkserver workers): the CPU 'parallel sub-scenes' scaling."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    out: dict = {"steps_per_process": cfg.frames}
+    for n in (1, 2):
+        with ctx.Pool(n) as pool:
+            t = time.perf_counter()
+            res = pool.starmap(_nbv_steps, [(cfg.frames, cfg.seed + 10 * i) for i in range(n)])
+            wall = time.perf_counter() - t
+        rates = [r for r, _ in res]
+        out[f"{n}_process"] = {
+            "steps_per_s_per_process": [round(r, 2) for r in rates],
+            "steps_per_s_total": round(sum(rates), 2),
+            "reset_s": round(float(np.mean([s for _, s in res])), 3),
+            "wall_s": round(wall, 1),
+        }
+    one, two = out["1_process"]["steps_per_s_total"], out["2_process"]["steps_per_s_total"]
+    out["scaling_efficiency_2"] = round(two / (2 * one), 3)
+    return out

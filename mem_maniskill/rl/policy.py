@@ -1,0 +1,94 @@
+"""The SAC agent's feature extractor (paper Sec. IV-A) and loading a trained policy.
+
+Extractor: three conv layers (16, 32, 64 filters, LeakyReLU, global average pooling) for the
+enriched map, the same for the height-map history, an MLP of 64 for the action history; the
+three are concatenated and projected to 128 features shared by the actor and critic heads.
+"""
+
+from __future__ import annotations
+
+import os
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3 import SAC
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
+DEFAULT_POLICY = WEIGHTS_DIR / "nbv_sac.zip"
+
+
+def _conv_encoder(channels: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for c_in, c_out in ((channels, 16), (16, 32), (32, 64)):
+        layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.LeakyReLU()]
+    return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+
+
+class NBVExtractor(BaseFeaturesExtractor):
+    """Enriched map + height history + action history -> `features_dim` features."""
+
+    def __init__(self, observation_space: gym.spaces.Dict, features_dim: int = 128):
+        super().__init__(observation_space, features_dim)
+        self.enriched = _conv_encoder(observation_space["enriched"].shape[0])
+        self.heights = _conv_encoder(observation_space["heights"].shape[0])
+        n_act = int(np.prod(observation_space["actions"].shape))
+        self.actions = nn.Sequential(nn.Flatten(), nn.Linear(n_act, 64), nn.LeakyReLU())
+        self.project = nn.Sequential(nn.Linear(64 * 3, features_dim), nn.LeakyReLU())
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        # SB3 has already scaled the uint8 maps to [0, 1].
+        parts = [self.enriched(obs["enriched"]), self.heights(obs["heights"])]
+        return self.project(torch.cat(parts + [self.actions(obs["actions"])], dim=1))
+
+
+def check_observation_space(model_space: gym.Space, expected: gym.Space, path: Path) -> None:
+    """Raise ValueError when a policy was trained on another observation layout."""
+    if not isinstance(model_space, gym.spaces.Dict) or set(model_space) != set(expected):
+        raise ValueError(f"{path}: policy observation keys {model_space} != {list(expected)}")
+    for key, space in expected.items():
+        got = model_space[key]
+        if got.shape != space.shape or got.dtype != space.dtype:
+            raise ValueError(
+                f"{path}: policy observation '{key}' is {got.shape} {got.dtype}, this env "
+                f"gives {space.shape} {space.dtype} (trained on another grid or history?)"
+            )
+
+
+def load_sac(
+    path: str | os.PathLike, env=None, device: str = "cpu", expected: gym.Space | None = None
+) -> SAC:
+    """A saved SAC model; a missing, corrupt or mismatched file raises a clear error."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"NBV policy {path} not found; train one with `mem train-nbv` or pass its path"
+        )
+    try:
+        model = SAC.load(path, env=env, device=device)
+    except (zipfile.BadZipFile, EOFError, KeyError, RuntimeError, ValueError) as e:
+        if isinstance(e, ValueError) and "observation" in str(e).lower():
+            raise ValueError(f"{path}: {e}") from e
+        raise ValueError(f"{path}: not a readable SAC checkpoint ({type(e).__name__}: {e})") from e
+    if expected is not None:
+        check_observation_space(model.observation_space, expected, path)
+    return model
+
+
+class NBVPolicy:
+    """A trained view policy: observation dict (batched torch, as the env gives) -> action."""
+
+    def __init__(self, model: SAC):
+        self.model = model
+        self.model.policy.set_training_mode(False)
+
+    @torch.no_grad()
+    def act(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Deterministic actions [B, 6] in [-1, 1] (the squashed mean of the actor)."""
+        policy = self.model.policy
+        batch = {k: v.to(policy.device) for k, v in obs.items()}
+        return policy.actor(batch, deterministic=True).clamp(-1, 1).cpu()
