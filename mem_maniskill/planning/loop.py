@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from mem_maniskill.cnabu.inference import (
+    WEIGHTS_DIR,
     PushPredictor,
     load_observation_updater,
     load_push_predictor,
@@ -41,18 +42,23 @@ from mem_maniskill.planning.pushes import Push, PushSampler, RandomPushConfig, R
 from mem_maniskill.planning.selector import ActionSelector, PushOption, SelectorConfig
 from mem_maniskill.planning.vig import VIGConfig
 
+DEFAULT_POLICY = WEIGHTS_DIR / "nbv_sac.zip"
+DEFAULT_PRIVILEGED_POLICY = WEIGHTS_DIR / "nbv_sac_privileged.zip"
+
 
 @dataclass(frozen=True)
 class Method:
     """A mapping method: how views are proposed and pushes sampled."""
 
     name: str
-    views: Literal["random", "pomdp"]
+    views: Literal["random", "pomdp", "rl"]
     pushes: Literal["none", "random", "informed"] = "none"
     variant: Literal["us|uo", "uo|uo"] = "us|uo"
     """Informed sampling: uncertainty of the distance map | of the pushing corridor."""
     stop_on_fall: bool = False
     """Terminate at the first push that makes an object fall or tip (ToF)."""
+    policy: Literal["uncertainty", "privileged"] = "uncertainty"
+    """RL views: the policy trained with the uncertainty reward or the privileged one."""
 
 
 METHODS: dict[str, Method] = {
@@ -64,6 +70,9 @@ METHODS: dict[str, Method] = {
         Method("pomdp-cnabu-push-tof", "pomdp", "random", stop_on_fall=True),
         Method("pomdp-cnabu-informed", "pomdp", "informed", "us|uo"),
         Method("pomdp-cnabu-informed-uo", "pomdp", "informed", "uo|uo"),
+        Method("rl-cnabu-view", "rl"),
+        Method("rl-cnabu-view-privileged", "rl", policy="privileged"),
+        Method("rl-cnabu-push", "rl", "informed", "us|uo"),
     )
 }
 
@@ -91,6 +100,10 @@ class EpisodeConfig:
     """Observation CNABU (default: the shipped assets/weights/cnabu_obs.pt)."""
     push_weights: Path | None = None
     """Manipulation CNABU (default: the shipped assets/weights/cnabu_push.pt)."""
+    policy: Path = DEFAULT_POLICY
+    """NBV policy of the RL methods (SAC, uncertainty reward)."""
+    privileged_policy: Path = DEFAULT_PRIVILEGED_POLICY
+    """NBV policy of RL-CNABU-View-Privileged (SAC, privileged reward)."""
     view_vig: VIGConfig = field(default_factory=_view_vig)
     """Ray casting of the POMDP view ranking."""
     lookahead: bool = True
@@ -160,10 +173,17 @@ class _Episode:
         self.fusion = FusionConfig(
             near=self.u.task_config.camera.near, far=self.u.task_config.camera.far
         )
+        view_policy = None
         if method.views == "random":
             self.views = RandomViews(shelf, seed)
-        else:
+        elif method.views == "pomdp":
             self.views = POMDPViews(shelf, self.grid, cfg.view_vig, cfg.lookahead)
+        else:
+            from mem_maniskill.planning.rl_views import RLViews  # SB3 only where needed
+
+            path = cfg.privileged_policy if method.policy == "privileged" else cfg.policy
+            self.views = RLViews(shelf, self.grid, path)
+            view_policy = self.views.view_for
         predictor: PushPredictor | None = None
         self.sampler: PushSampler | None = None
         if method.pushes != "none":
@@ -179,7 +199,7 @@ class _Episode:
                 informed = replace(cfg.informed, variant=method.variant)
                 self.sampler = InformedPushSampler(self.grid, informed)
         self.selector = ActionSelector(
-            shelf, self.grid, predictor, self.u.push_config, cfg.selector
+            shelf, self.grid, predictor, self.u.push_config, cfg.selector, view_policy
         )
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()
@@ -212,6 +232,7 @@ class _Episode:
         frame = self.u.camera_frame(self.u.get_obs())
         evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
         self.belief = self.updater.update(self.belief, evidence)
+        self.views.observed(view, evidence)
         if view.index is not None:
             self.visited.add(view.index)
 

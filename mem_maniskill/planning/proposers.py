@@ -3,8 +3,9 @@
 A proposer yields candidate views for the current belief, best first; the loop executes the
 first one the arm can reach. `RandomViews` is the Random-View baseline (uniform actions of the
 6D space); `POMDPViews` is POMDP-CNABU-View (Marques et al.): a greedy search over the 300
-fixed views by the two-step value VIG(v1) + max_v2 VIG(v2 | v1 seen). A learned policy plugs
-in the same way (one candidate per step, from the policy's action).
+fixed views by the two-step value VIG(v1) + max_v2 VIG(v2 | v1 seen). The learned policy
+(`planning.rl_views.RLViews`) plugs in the same way; `observed` tells a proposer what an
+executed view saw (the policy keeps its history of height maps).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import torch
 from mem_maniskill.envs.config import ShelfGeometry
 from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views
 from mem_maniskill.planning.vig import VIGConfig, entropy, visibility
@@ -44,6 +46,10 @@ class ViewProposer(Protocol):
         """Views for `belief`, best first; `exclude`: fixed-set indices not to propose."""
         ...
 
+    def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
+        """Called after a proposed view was executed, with what it observed."""
+        ...
+
 
 class RandomViews:
     """Random-View: uniform actions in [-1, 1]^6, mapped to the camera and target boxes."""
@@ -59,6 +65,9 @@ class RandomViews:
         while True:
             p, t = self.space.to_world(self.proposer.propose(), self.shelf)
             yield ViewCandidate(p[0], t[0])
+
+    def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
+        """Random views remember nothing."""
 
 
 def two_step_values(
@@ -103,3 +112,6 @@ class POMDPViews:
                 yield ViewCandidate(
                     self.position[i], self.target[i], i, float(g1[i]), float(value[i])
                 )
+
+    def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
+        """The ranking depends on the belief only (the loop tracks visited indices)."""

@@ -5,11 +5,14 @@ gain VIG_push is the best fixed-set view's VIG on that belief. VIG_nbv, the maxi
 gain of view planning, is the best fixed-set view's VIG on the current belief. The selector
 executes the proposed view when VIG_nbv * Delta_view > VIG_push for every push, else the
 best push (whose predicted belief becomes the map). Both gains are the same maximum under
-the same ray-casting config, so they are comparable.
+the same ray-casting config, so they are comparable. With a view policy (RL-CNABU-Push),
+both gains are instead the VIG of the view the policy picks on the current / predicted
+belief (paper Sec. III-D).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import torch
@@ -56,7 +59,7 @@ class PushOption:
     """Predicted post-push belief (manipulation CNABU)."""
     vig_push: float
     best_view: int
-    """Fixed-set index of the best view on the predicted belief."""
+    """Fixed-set index of the best view on the predicted belief (-1: the policy's view)."""
 
 
 class ActionSelector:
@@ -69,7 +72,9 @@ class ActionSelector:
         predictor: PushPredictor | None,
         push_config: PushConfig,
         config: SelectorConfig | None = None,
+        view_policy: Callable[[Belief], tuple[torch.Tensor, torch.Tensor]] | None = None,
     ):
+        self.view_policy = view_policy
         self.cfg = config or SelectorConfig()
         self.cfg.validate()
         self.shelf, self.grid = shelf, grid
@@ -83,7 +88,10 @@ class ActionSelector:
         return float(vig(belief.occupancy_prob()[:1], pose, self.grid, self.cfg.vig)[0, 0])
 
     def best_view_gain(self, belief: Belief) -> float:
-        """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief."""
+        """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief (with
+        a view policy: the VIG of the policy's view)."""
+        if self.view_policy is not None:
+            return self.view_gain(belief, *self.view_policy(belief))
         return float(vig(belief.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig).max())
 
     def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
@@ -96,6 +104,10 @@ class ActionSelector:
         for push in pushes:
             swept = swept_volume(push.start, push.end, self.push_config, self.shelf)
             predicted, _ = self.predictor.predict(belief, swept)
+            if self.view_policy is not None:
+                gain = self.view_gain(predicted, *self.view_policy(predicted))
+                options.append(PushOption(push, predicted, gain, -1))
+                continue
             gains = vig(predicted.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig)[0]
             best = int(gains.argmax())
             options.append(PushOption(push, predicted, float(gains[best]), best))

@@ -18,9 +18,6 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
-WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
-DEFAULT_POLICY = WEIGHTS_DIR / "nbv_sac.zip"
-
 
 def _conv_encoder(channels: int) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -92,3 +89,10 @@ class NBVPolicy:
         policy = self.model.policy
         batch = {k: v.to(policy.device) for k, v in obs.items()}
         return policy.actor(batch, deterministic=True).clamp(-1, 1).cpu()
+
+    @torch.no_grad()
+    def sample(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Actions [B, 6] sampled from the actor's squashed Gaussian."""
+        policy = self.model.policy
+        batch = {k: v.to(policy.device) for k, v in obs.items()}
+        return policy.actor(batch, deterministic=False).clamp(-1, 1).cpu()

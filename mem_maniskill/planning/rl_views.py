@@ -1,0 +1,84 @@
+"""RL-CNABU-View: the trained SAC policy as a view proposer of the mapping loop.
+
+The proposer keeps the agent's observation of the episode (the height maps the executed views
+observed and their normalised actions, as in MEM-ShelfNBV-v1) and queries the policy on the
+current belief: its deterministic action is the first candidate; when the arm cannot reach
+it, the next candidates are samples of the policy's own action distribution. `view_for` gives
+the policy's view for any belief (a push's predicted one, for VIG_push).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+
+import torch
+
+from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import Evidence
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.proposers import ViewCandidate
+from mem_maniskill.planning.views import ViewSpace
+from mem_maniskill.rl.observation import (
+    History,
+    NBVObsConfig,
+    evidence_heights,
+    observation,
+    observation_space,
+)
+from mem_maniskill.rl.policy import NBVPolicy, load_sac
+
+
+class RLViews:
+    """Views of a trained NBV policy (one per step, plus samples while unreachable)."""
+
+    name = "rl"
+
+    def __init__(
+        self,
+        shelf: ShelfGeometry,
+        grid: GridSpec,
+        policy_path: str | os.PathLike,
+        obs: NBVObsConfig | None = None,
+        space: ViewSpace | None = None,
+    ):
+        self.shelf, self.grid = shelf, grid
+        self.obs = obs or NBVObsConfig()
+        self.space = space or ViewSpace()
+        expected = observation_space(grid.shape[:2], self.obs.history)
+        self.policy = NBVPolicy(load_sac(policy_path, expected=expected))
+        self.history = History.empty(1, grid.shape[:2], self.obs.history, "cpu")
+        self._actions: dict[int, torch.Tensor] = {}
+
+    def _observe(self, belief: Belief) -> dict[str, torch.Tensor]:
+        return observation(belief.to("cpu"), self.history, self.obs)
+
+    def action(self, belief: Belief) -> torch.Tensor:
+        """The policy's deterministic action [6] on a belief (batch index 0)."""
+        return self.policy.act(self._observe(belief))[0]
+
+    def view_for(self, belief: Belief) -> tuple[torch.Tensor, torch.Tensor]:
+        """Camera position [3] and target [3] the policy chooses on `belief`."""
+        p, t = self.space.to_world(self.action(belief)[None], self.shelf)
+        return p[0], t[0]
+
+    def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
+        obs = self._observe(belief)
+        action = self.policy.act(obs)[0]
+        while True:
+            p, t = self.space.to_world(action[None], self.shelf)
+            cand = ViewCandidate(p[0], t[0])
+            self._actions[id(cand)] = action
+            yield cand
+            action = self.policy.sample(obs)[0]
+
+    def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
+        """Record an executed view: its height map and action enter the history."""
+        action = self._actions.pop(id(view), None)
+        if action is None:
+            action = self.space.to_action(view.position, view.target, self.shelf)[0]
+        self._actions.clear()
+        seen = torch.ones(1, dtype=torch.bool, device=evidence.occupied.device)
+        heights = evidence_heights(evidence, seen).cpu()
+        self.history.push(heights, action[None].clamp(-1, 1))
