@@ -118,6 +118,12 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         return observation_space(self.grid.shape[:2], self.nbv.obs.history)
 
     # ------------------------------------------------------------------ episodes
+    def reset(self, seed=None, options=None):
+        """ManiSkill's reset; a seed also seeds the Gymnasium `np_random` (API contract)."""
+        if isinstance(seed, int):
+            gym.Env.reset(self, seed=seed)
+        return super().reset(seed=seed, options=options)
+
     def _load_scene(self, options: dict):
         super()._load_scene(options)
         if self._updater is None:

@@ -1,0 +1,120 @@
+"""MEM-ShelfNBV-v1 on the real simulator: API conformance, infeasible views, a few SAC steps,
+saving and reloading the policy, and the errors of bad input."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+from stable_baselines3 import SAC
+
+from mem_maniskill.rl.nbv_env import ENV_ID
+from mem_maniskill.rl.observation import observation_space
+from mem_maniskill.rl.policy import NBVExtractor, NBVPolicy, check_observation_space, load_sac
+from mem_maniskill.rl.train import TrainNBVConfig, make_nbv_env
+
+INFEASIBLE = np.array([1, 1, 1, -1, -1, -1], dtype=np.float32)
+"""Camera high and right looking down-left: the arm would hit the top board."""
+
+
+@pytest.fixture(scope="module")
+def nbv_env():
+    env = make_nbv_env(budget=3, reward="uncertainty")
+    yield env
+    env.close()
+
+
+def test_registered_with_the_view_budget():
+    import mem_maniskill  # noqa: F401
+
+    assert gym.spec(ENV_ID).max_episode_steps == 40
+
+
+def test_gymnasium_and_sb3_env_checks(nbv_env):
+    from gymnasium.utils.env_checker import check_env as gym_check
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    # ManiSkill's wrappers cannot be re-made from a spec: the close check (which does) is skipped.
+    gym_check(nbv_env, skip_render_check=True, skip_close_check=True)
+    sb3_check(nbv_env, warn=True)
+
+
+def test_episode_lasts_the_budget_and_views_lower_uncertainty(nbv_env):
+    obs, info = nbv_env.reset(seed=3)
+    assert nbv_env.observation_space.contains(obs)
+    assert float(np.abs(obs["heights"]).max()) == 0  # no view yet
+    rewards, truncs = [], []
+    for a in (
+        [0, -1, -0.5, 0, 0, -0.5],
+        [-0.8, -1, -0.5, 0.5, 0, -0.5],
+        [0.8, -1, -0.5, -0.5, 0, -0.5],
+    ):
+        obs, r, term, trunc, info = nbv_env.step(np.array(a, dtype=np.float32))
+        assert info["feasible"] and not term
+        rewards.append(r)
+        truncs.append(trunc)
+    assert truncs == [False, False, True]
+    assert rewards[0] > 1.0  # the first view removes much uncertainty
+    assert obs["heights"][-1].max() > 0 and obs["enriched"][2].min() < 255
+    assert np.allclose(obs["actions"][-1], [0.8, -1, -0.5, -0.5, 0, -0.5])
+
+
+def test_infeasible_view_is_penalised_with_an_empty_observation(nbv_env):
+    nbv_env.reset(seed=3)
+    u = nbv_env.unwrapped
+    p, t = u.nbv.view_space.to_world(torch.as_tensor(INFEASIBLE)[None], u.task_config.shelf)
+    assert not u.plan_camera_move(p[0], t[0]).feasible
+    before = u.belief.clone()
+    obs, r, _, _, info = nbv_env.step(INFEASIBLE)
+    assert not info["feasible"]
+    assert r == pytest.approx(-u.nbv.reward.feasibility_penalty)
+    assert obs["heights"].max() == 0
+    assert torch.equal(u.belief.alpha, before.alpha)
+    with pytest.raises(ValueError, match="action"):
+        nbv_env.step(np.full(6, np.nan, dtype=np.float32))
+
+
+def test_unknown_reward_variant_is_refused():
+    import mem_maniskill  # noqa: F401
+
+    with pytest.raises(ValueError, match="reward='coverage'"):
+        gym.make(ENV_ID, reward="coverage")
+
+
+def test_sac_steps_save_reload_and_act_deterministically(nbv_env, tmp_path):
+    model = SAC(
+        "MultiInputPolicy",
+        nbv_env,
+        buffer_size=50,
+        batch_size=4,
+        learning_starts=2,
+        policy_kwargs=dict(features_extractor_class=NBVExtractor, net_arch=[32, 32]),
+        seed=0,
+    )
+    model.learn(4)
+    assert model.num_timesteps == 4 and model.replay_buffer.size() == 4
+    path = tmp_path / "policy.zip"
+    model.save(path)
+    obs, _ = nbv_env.reset(seed=5)
+    space = observation_space((80, 40), 4)
+    loaded = NBVPolicy(load_sac(path, expected=space))
+    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    a1, a2 = loaded.act(batch), loaded.act(batch)
+    assert torch.equal(a1, a2) and a1.shape == (1, 6) and float(a1.abs().max()) <= 1
+    ref, _ = model.predict(obs, deterministic=True)
+    assert np.allclose(a1[0].numpy(), ref, atol=1e-5)
+
+    with pytest.raises(ValueError, match="trained on another grid or history"):
+        check_observation_space(
+            loaded.model.observation_space, observation_space((80, 40), 3), path
+        )
+    broken = tmp_path / "broken.zip"
+    broken.write_bytes(path.read_bytes()[:2000])
+    with pytest.raises(ValueError, match="not a readable SAC checkpoint"):
+        load_sac(broken)
+    with pytest.raises(FileNotFoundError, match="mem train-nbv"):
+        load_sac(tmp_path / "missing.zip")
+
+
+def test_train_config_refuses_zero_envs():
+    with pytest.raises(ValueError, match="num_envs=0"):
+        TrainNBVConfig(num_envs=0).validate()
