@@ -1,6 +1,7 @@
 """The mapping loop: every method runs on the real task; the selector pushes when told to."""
 
 import json
+from dataclasses import replace
 
 import pytest
 import torch
@@ -31,8 +32,9 @@ def _fast(**selector) -> EpisodeConfig:
 
 
 @pytest.mark.parametrize("method", list(METHODS))
-def test_each_method_runs_a_few_steps(shelf_env, method):
-    log = run_episode(SEED, method, budget=3, config=_fast(), env=shelf_env)
+def test_each_method_runs_a_few_steps(shelf_env, nbv_policy, method):
+    cfg = replace(_fast(), policy=nbv_policy, privileged_policy=nbv_policy)
+    log = run_episode(SEED, method, budget=3, config=cfg, env=shelf_env)
     assert [s["step"] for s in log.steps] == [1, 2, 3]
     s = log.summary
     assert s["method"] == method and s["steps"] == 3 and s["terminated"] == "budget"
@@ -120,3 +122,9 @@ def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():
     assert sel.choose(100.0, opts) is opts[1]  # 250 > 200: the best push
     with pytest.raises(RuntimeError, match="manipulation CNABU"):
         sel.evaluate_pushes(b, [opts[0].push])
+
+
+def test_rl_methods_need_their_policy_file(shelf_env, tmp_path):
+    cfg = replace(_fast(), policy=tmp_path / "none.zip")
+    with pytest.raises(FileNotFoundError, match="none.zip"):
+        run_episode(SEED, "rl-cnabu-view", budget=1, config=cfg, env=shelf_env)
