@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
@@ -48,6 +49,8 @@ class BenchConfig:
     seed: int = 3
     budget: int = 8
     """plan: steps per method."""
+    policy: Path | None = None
+    """nbv-env: also time view selection by this trained policy (a SAC .zip)."""
     device: str = "cpu"
 
 

@@ -260,4 +260,29 @@ def bench_nbv_env(cfg) -> dict:
         }
     one, two = out["1_process"]["steps_per_s_total"], out["2_process"]["steps_per_s_total"]
     out["scaling_efficiency_2"] = round(two / (2 * one), 3)
+    out["policy"] = bench_policy(cfg.policy) if cfg.policy is not None else None
     return out
+
+
+def bench_policy(path, calls: int = 50) -> dict:
+    """Milliseconds of one view selection by a trained policy: the observation of a belief
+    (enriched map, history) and the actor's deterministic action, as RL-CNABU-View does."""
+    from mem_maniskill.planning.rl_views import RLViews
+
+    shelf = ShelfTaskConfig.default().shelf
+    grid = GridSpec.preset("coarse", shelf.interior_min)
+    views = RLViews(shelf, grid, path)
+    belief = Belief.prior(grid, NUM_CLASSES)
+    belief.alpha[..., :5] += 3  # not the prior: a map with some evidence
+    views.view_for(belief)  # warm-up
+    times = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        views.view_for(belief)
+        times.append(time.perf_counter() - t)
+    return {
+        "path": str(path),
+        "view_selection_ms_mean": round(float(np.mean(times)) * 1000, 2),
+        "view_selection_ms_median": round(float(np.median(times)) * 1000, 2),
+        "threads": torch.get_num_threads(),
+    }
