@@ -145,7 +145,7 @@ class URDH:
         t45 = _dh(flat(q5), self.d5, 0.0, -math.pi / 2)
         t56 = _dh(flat(q6), self.d6, 0.0, 0.0)
         t06r = t06[:, None].expand(m, 4, 4, 4).reshape(m * 4, 4, 4)
-        t14 = torch.linalg.inv(t01) @ t06r @ torch.linalg.inv(t45 @ t56)
+        t14 = _rigid_inverse(t01) @ t06r @ _rigid_inverse(t45 @ t56)
         # Planar two-link problem of shoulder lift and elbow in frame 1's xy plane.
         x, y = t14[:, 0, 3], t14[:, 1, 3]
         c3 = (x * x + y * y - self.a2**2 - self.a3**2) / (2 * self.a2 * self.a3)
@@ -155,11 +155,21 @@ class URDH:
             self.a3 * q3.sin(), self.a2 + self.a3 * q3.cos()
         )
         t13 = _dh(q2.flatten(), 0.0, self.a2, 0.0) @ _dh(q3.flatten(), 0.0, self.a3, 0.0)
-        t34 = torch.linalg.inv(t13) @ t14.repeat_interleave(2, 0)
+        t34 = _rigid_inverse(t13) @ t14.repeat_interleave(2, 0)
         q4 = torch.atan2(t34[:, 1, 0], t34[:, 0, 0]).view(m * 4, 2)
         rep = lambda x: flat(x)[:, None].expand(m * 4, 2)  # noqa: E731
         q = torch.stack([rep(q1), q2, q3, q4, rep(q5), rep(q6)], -1)
         return _wrap(q.reshape(m, 8, 6))
+
+
+def _rigid_inverse(t: torch.Tensor) -> torch.Tensor:
+    """Inverse of rigid transforms [..., 4, 4]: (R^T, -R^T p)."""
+    out = torch.zeros_like(t)
+    rt = t[..., :3, :3].transpose(-1, -2)
+    out[..., :3, :3] = rt
+    out[..., :3, 3] = -(rt @ t[..., :3, 3:])[..., 0]
+    out[..., 3, 3] = 1
+    return out
 
 
 def _dh(theta: torch.Tensor, d: float, a: float, alpha: float) -> torch.Tensor:
@@ -268,6 +278,8 @@ class UR5Kinematics:
         self.cluster_link[self.sphere_cluster] = self.sphere_link
         self.dh = URDH.from_urdf(text)
         self._dh_base, self._dh_tool = self._calibrate_dh()
+        self._dh_base_inv = _rigid_inverse(self._dh_base)
+        self._dh_tool_inv = _rigid_inverse(self._dh_tool)
 
     def _self_collision_pairs(self) -> tuple[torch.Tensor, torch.Tensor]:
         disabled = {frozenset(p) for p in srdf_disabled_pairs()}
@@ -377,7 +389,7 @@ class UR5Kinematics:
         end-link poses -> IKResult with [M, 8] branches (not converged where a branch does not
         exist). Solved in float64; solutions wrapped to (-pi, pi]."""
         t = target.to(self.device).double()
-        flange = torch.linalg.inv(self._dh_base) @ t @ torch.linalg.inv(self._dh_tool)
+        flange = self._dh_base_inv @ t @ self._dh_tool_inv
         q = self.dh.inverse(flange)  # [M, 8, 6]
         m = q.shape[0]
         exists = torch.isfinite(q).all(dim=-1)
