@@ -50,7 +50,8 @@ class BenchConfig:
     budget: int = 8
     """plan: steps per method."""
     policy: Path | None = None
-    """nbv-env: also time view selection by this trained policy (a SAC .zip)."""
+    """nbv-env: also time view selection by this trained policy (a SAC .zip); plan: the
+    policy file of the RL methods (default: the shipped ones, skipped when missing)."""
     device: str = "cpu"
 
 

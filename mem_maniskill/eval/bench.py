@@ -201,9 +201,19 @@ def bench_plan(cfg) -> dict:
     from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
 
     ep = EpisodeConfig(device=cfg.device)
+    if cfg.policy is not None:
+        ep.policy = ep.privileged_policy = cfg.policy
+    # The RL methods run when their policy files exist (shipped, or given with --policy).
+    names = [
+        n
+        for n in METHODS
+        if METHODS[n].views != "rl"
+        or (ep.privileged_policy if METHODS[n].policy == "privileged" else ep.policy).is_file()
+    ]
     env = make_shelf_env(camera_width=ep.camera_width, camera_height=ep.camera_height)
     out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}
-    for name in METHODS:
+    out["skipped_without_policy_file"] = [n for n in METHODS if n not in names]
+    for name in names:
         s = run_episode(cfg.seed, name, cfg.budget, ep, env).summary
         out[name] = {
             k: None if s[k] is None else round(s[k], 4)
@@ -211,7 +221,7 @@ def bench_plan(cfg) -> dict:
         } | {"steps": s["steps"], "num_pushes": s["num_pushes"]}
     env.close()
     ref = out["pomdp-cnabu-push"]
-    for name in METHODS:
+    for name in names:
         out[name]["ratio_vs_pomdp_cnabu_push"] = {
             k: round(out[name][k] / ref[k], 3) if out[name][k] and ref[k] else None
             for k in ("view_selection_s", "push_selection_s", "iteration_s")
