@@ -109,7 +109,11 @@ def bench_fusion(cfg) -> dict:
 
 def bench_env(cfg) -> dict:
     """Reset (scene rebuild + settling) time, and seconds per camera move (plan + execute) and
-    per render of the wrist camera, at the configured camera resolution."""
+    per render of the wrist camera, at the configured camera resolution. Planning is timed
+    against the reference planner (iterative IK from 25 seeds, every sphere pair tested) on
+    the same requests; both must agree on feasibility."""
+    from mem_maniskill.envs.motion import MotionConfig, MotionPlanner
+
     env = make_shelf_env()
     u = env.unwrapped
     resets = []
@@ -117,13 +121,19 @@ def bench_env(cfg) -> dict:
         t = time.perf_counter()
         env.reset(seed=cfg.seed + s)
         resets.append(time.perf_counter() - t)
-    plan, move, render, feasible = [], [], [], 0
+    reference = MotionPlanner(u.device, MotionConfig(ik="iterative", broad_phase=False))
+    plan, plan_ref, move, render, feasible, agree = [], [], [], [], 0, 0
     views = view_sequence("fixed", u.task_config.shelf, cfg.seed)
     for _ in range(cfg.frames):
         position, target = next(views)
         t = time.perf_counter()
-        u.plan_camera_move(position, target)
+        ours = u.plan_camera_move(position, target)
         plan.append(time.perf_counter() - t)
+        qpos, world = u.agent.robot.get_qpos()[0], u.collision_world()
+        t = time.perf_counter()
+        ref = reference.plan_look_at(qpos, position, target, world)
+        plan_ref.append(time.perf_counter() - t)
+        agree += ours.feasible == ref.feasible
         t = time.perf_counter()
         feasible += u.move_camera(position[None], target[None])[0].feasible
         move.append(time.perf_counter() - t)
@@ -133,7 +143,10 @@ def bench_env(cfg) -> dict:
     env.close()
     return {
         "reset_s": round(float(np.mean(resets)), 3),
-        "plan_s": round(float(np.mean(plan)), 3),
+        "plan_s": round(float(np.mean(plan)), 4),
+        "plan_reference_s": round(float(np.mean(plan_ref)), 4),
+        "plan_speedup": round(float(np.mean(plan_ref) / np.mean(plan)), 1),
+        "feasibility_agrees_with_reference": int(agree),
         "move_s": round(float(np.mean(move)), 3),
         "render_s": round(float(np.mean(render)), 3),
         "step_s": round(float(np.mean(move) + np.mean(render)), 3),
@@ -188,9 +201,19 @@ def bench_plan(cfg) -> dict:
     from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
 
     ep = EpisodeConfig(device=cfg.device)
+    if cfg.policy is not None:
+        ep.policy = ep.privileged_policy = cfg.policy
+    # The RL methods run when their policy files exist (shipped, or given with --policy).
+    names = [
+        n
+        for n in METHODS
+        if METHODS[n].views != "rl"
+        or (ep.privileged_policy if METHODS[n].policy == "privileged" else ep.policy).is_file()
+    ]
     env = make_shelf_env(camera_width=ep.camera_width, camera_height=ep.camera_height)
     out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}
-    for name in METHODS:
+    out["skipped_without_policy_file"] = [n for n in METHODS if n not in names]
+    for name in names:
         s = run_episode(cfg.seed, name, cfg.budget, ep, env).summary
         out[name] = {
             k: None if s[k] is None else round(s[k], 4)
@@ -198,9 +221,78 @@ def bench_plan(cfg) -> dict:
         } | {"steps": s["steps"], "num_pushes": s["num_pushes"]}
     env.close()
     ref = out["pomdp-cnabu-push"]
-    for name in METHODS:
+    for name in names:
         out[name]["ratio_vs_pomdp_cnabu_push"] = {
             k: round(out[name][k] / ref[k], 3) if out[name][k] and ref[k] else None
             for k in ("view_selection_s", "push_selection_s", "iteration_s")
         }
     return out
+
+
+def _nbv_steps(steps: int, seed: int) -> tuple[float, float]:
+    """(steps/s, reset s) of one MEM-ShelfNBV-v1 process taking random views."""
+    from mem_maniskill.rl.train import make_nbv_env
+
+    torch.set_num_threads(1)
+    env = make_nbv_env(budget=steps + 1, reward="uncertainty")
+    env.reset(seed=seed)
+    env.step(env.action_space.sample())  # first render compiles the pipeline
+    t = time.perf_counter()
+    env.reset(seed=seed + 1)
+    reset = time.perf_counter() - t
+    env.action_space.seed(seed)
+    t = time.perf_counter()
+    for _ in range(steps):
+        env.step(env.action_space.sample())
+    rate = steps / (time.perf_counter() - t)
+    env.close()
+    return rate, reset
+
+
+def bench_nbv_env(cfg) -> dict:
+    """MEM-ShelfNBV-v1 env steps/s (random actions, belief by the observation CNABU) in one
+    process and in two at once (forkserver workers): the CPU 'parallel sub-scenes' scaling."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("forkserver")
+    out: dict = {"steps_per_process": cfg.frames}
+    for n in (1, 2):
+        with ctx.Pool(n) as pool:
+            t = time.perf_counter()
+            res = pool.starmap(_nbv_steps, [(cfg.frames, cfg.seed + 10 * i) for i in range(n)])
+            wall = time.perf_counter() - t
+        rates = [r for r, _ in res]
+        out[f"{n}_process"] = {
+            "steps_per_s_per_process": [round(r, 2) for r in rates],
+            "steps_per_s_total": round(sum(rates), 2),
+            "reset_s": round(float(np.mean([s for _, s in res])), 3),
+            "wall_s": round(wall, 1),
+        }
+    one, two = out["1_process"]["steps_per_s_total"], out["2_process"]["steps_per_s_total"]
+    out["scaling_efficiency_2"] = round(two / (2 * one), 3)
+    out["policy"] = bench_policy(cfg.policy) if cfg.policy is not None else None
+    return out
+
+
+def bench_policy(path, calls: int = 50) -> dict:
+    """Milliseconds of one view selection by a trained policy: the observation of a belief
+    (enriched map, history) and the actor's deterministic action, as RL-CNABU-View does."""
+    from mem_maniskill.planning.rl_views import RLViews
+
+    shelf = ShelfTaskConfig.default().shelf
+    grid = GridSpec.preset("coarse", shelf.interior_min)
+    views = RLViews(shelf, grid, path)
+    belief = Belief.prior(grid, NUM_CLASSES)
+    belief.alpha[..., :5] += 3  # not the prior: a map with some evidence
+    views.view_for(belief)  # warm-up
+    times = []
+    for _ in range(calls):
+        t = time.perf_counter()
+        views.view_for(belief)
+        times.append(time.perf_counter() - t)
+    return {
+        "path": str(path),
+        "view_selection_ms_mean": round(float(np.mean(times)) * 1000, 2),
+        "view_selection_ms_median": round(float(np.median(times)) * 1000, 2),
+        "threads": torch.get_num_threads(),
+    }
