@@ -117,7 +117,7 @@ def _check_hard(seeds: list[int]) -> None:
 
     env = make_shelf_env(obs_mode="none")
     try:
-        soft = [h for h in (scene_hardness(env, s) for s in seeds) if not h.hard]
+        soft = [h for h in (scene_hardness(env, s, verdict_only=True) for s in seeds) if not h.hard]
     finally:
         env.close()
     if soft:

@@ -6,13 +6,16 @@
 # (EpisodeConfig fields). The RL rows' training constants (N_hist, theta_sem, theta_occ,
 # gamma_p, gamma_e, theta_p, theta_e, w1, w2) belong to their training, not to this file.
 methods:
+  - rl-cnabu-view
+  - rl-cnabu-view-privileged
   - random-view
   - pomdp-cnabu-view
   - pomdp-cnabu-push
   - pomdp-cnabu-push-tof
   - pomdp-cnabu-informed
   - pomdp-cnabu-informed-uo
-seeds: [200000, 200001, 200002, 200003, 200004, 200005]
+  - rl-cnabu-push
+seeds: [200013, 200018, 200020, 200022, 200030, 200034, 200051, 200054, 200058, 200068, 200085, 200089, 200092, 200107, 200114, 200127]
 trials: 3
 budget: 40                # actions per episode (views + pushes)
 hard_scenes: true         # every seed must pass the hardness filter

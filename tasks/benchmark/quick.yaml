@@ -7,7 +7,7 @@ methods:
   - pomdp-cnabu-view
   - pomdp-cnabu-push
   - pomdp-cnabu-informed
-seeds: [200000, 200001, 200002, 200003, 200004, 200005]
+seeds: [200013, 200018, 200020, 200022, 200030, 200034]
 trials: 1
 budget: 20
 hard_scenes: true
