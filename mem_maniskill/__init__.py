@@ -1,13 +1,13 @@
 """mem-maniskill: manipulation-enhanced semantic mapping of cluttered shelves (ManiSkill3).
 
-Importing the package registers the env IDs, e.g. `gym.make("MEM-Shelf-v1")`.
+Importing the package registers the env IDs with gymnasium, e.g. `gym.make("MEM-Shelf-v1")`,
+without importing SAPIEN or ManiSkill: the env module loads at the first `gym.make`, so the
+simulator-free layers (`mapping`, `cnabu.networks`) stay importable without a simulator.
 """
 
-import os as _os
+from mem_maniskill.registration import ENV_IDS, register_envs
 
-_os.environ.setdefault("XDG_RUNTIME_DIR", f"/tmp/xdg-{_os.getuid()}")
-_os.makedirs(_os.environ["XDG_RUNTIME_DIR"], mode=0o700, exist_ok=True)
-
-from mem_maniskill import envs  # noqa: E402,F401  (registers the environments)
+register_envs()
 
 __version__ = "0.1.0"
+__all__ = ["ENV_IDS", "__version__"]

@@ -18,8 +18,9 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.push_prior import rigid_push
+from mem_maniskill.resources import asset_path
 
-WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
+WEIGHTS_DIR = asset_path("weights")
 
 
 def default_weights(kind: str = "obs") -> Path:

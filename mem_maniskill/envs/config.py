@@ -9,11 +9,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import yaml
+
+from mem_maniskill.resources import data_dir
 
 
 @dataclass
@@ -34,6 +37,18 @@ class ShelfGeometry:
     """Thickness of boards and walls (m)."""
     floor_z: float = -0.70
     """z of the floor; the robot pedestal and the cabinet stand on it (m)."""
+
+    def validate(self) -> None:
+        for name in ("width", "depth", "clear_height", "thickness"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"shelf.{name}={getattr(self, name)}: must be > 0")
+        if self.front_y <= 0:
+            raise ValueError(f"shelf.front_y={self.front_y}: must be > 0 (in front of the robot)")
+        if not self.floor_z < self.board_z - self.thickness:
+            raise ValueError(
+                f"shelf.floor_z={self.floor_z}: must lie below the board "
+                f"(board_z - thickness = {self.board_z - self.thickness})"
+            )
 
     @property
     def interior_min(self) -> tuple[float, float, float]:
@@ -72,6 +87,12 @@ class SceneDistribution:
             raise ValueError(f"scene.coverage={self.coverage}: need 0 < low <= high < 0.9")
         if self.front_bias < 1.0:
             raise ValueError(f"scene.front_bias={self.front_bias}: must be >= 1")
+        if self.min_gap < 0:
+            raise ValueError(f"scene.min_gap={self.min_gap}: must be >= 0")
+        if self.max_attempts < 1:
+            raise ValueError(f"scene.max_attempts={self.max_attempts}: must be >= 1")
+        if self.settle_steps < 0:
+            raise ValueError(f"scene.settle_steps={self.settle_steps}: must be >= 0")
 
 
 @dataclass
@@ -90,8 +111,8 @@ class WristCamera:
         return self.height / 2 / math.tan(math.radians(self.fov_y_deg) / 2)
 
     def validate(self) -> None:
-        if self.width < 8 or self.height < 8:
-            raise ValueError(f"camera.width/height={self.width}x{self.height}: must be >= 8")
+        if not (8 <= self.width <= 4096 and 8 <= self.height <= 4096):
+            raise ValueError(f"camera.width/height={self.width}x{self.height}: allowed 8..4096")
         if not 10.0 <= self.fov_y_deg <= 120.0:
             raise ValueError(f"camera.fov_y_deg={self.fov_y_deg}: allowed 10..120")
         if not 0.0 < self.near < self.far:
@@ -134,6 +155,7 @@ class ShelfTaskConfig:
     splits: SeedSplits = field(default_factory=SeedSplits)
 
     def validate(self) -> ShelfTaskConfig:
+        self.shelf.validate()
         self.scene.validate()
         self.camera.validate()
         self.splits.validate()
@@ -153,29 +175,50 @@ class ShelfTaskConfig:
 
 
 def tasks_dir() -> Path:
-    """The folder of YAML task specs (`$MEM_TASKS_DIR`, else the repository's `tasks/`)."""
-    d = Path(os.environ.get("MEM_TASKS_DIR", Path(__file__).resolve().parents[2] / "tasks"))
+    """The folder of YAML task specs (`$MEM_TASKS_DIR`, else the package's `tasks/`)."""
+    d = Path(os.environ["MEM_TASKS_DIR"]) if "MEM_TASKS_DIR" in os.environ else data_dir("tasks")
     if not d.is_dir():
         raise FileNotFoundError(f"task spec folder {d} not found; set MEM_TASKS_DIR")
     return d
 
 
 def _from_dict(cls: type, data: dict[str, Any], prefix: str) -> Any:
+    """Build dataclass `cls` from a mapping, checking each value against the field's type
+    (nested dataclasses, int, float, bool, str, fixed-length tuples); errors name the key."""
     if not isinstance(data, dict):
-        raise ValueError(f"{prefix or 'config'}: expected a mapping, got {type(data).__name__}")
+        where = prefix.rstrip(".") or "config"
+        raise ValueError(f"{where}: expected a mapping, got {type(data).__name__}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = set(data) - set(fields)
     if unknown:
         raise ValueError(
             f"unknown key(s) {sorted(prefix + k for k in unknown)}; allowed: {sorted(fields)}"
         )
-    kwargs = {}
-    for name, value in data.items():
-        default = getattr(cls(), name)
-        if dataclasses.is_dataclass(default):
-            kwargs[name] = _from_dict(type(default), value, prefix=f"{prefix}{name}.")
-        elif isinstance(default, tuple):
-            kwargs[name] = tuple(value)
-        else:
-            kwargs[name] = type(default)(value)
-    return cls(**kwargs)
+    hints = typing.get_type_hints(cls)
+    return cls(**{k: _typed(hints[k], v, prefix + k) for k, v in data.items()})
+
+
+def _typed(hint: Any, value: Any, key: str) -> Any:
+    """`value` checked against (and converted to) the type `hint`; ValueError naming `key`."""
+    if dataclasses.is_dataclass(hint):
+        return _from_dict(hint, value, prefix=f"{key}.")
+    if typing.get_origin(hint) is tuple:
+        args = typing.get_args(hint)
+        if not isinstance(value, (list, tuple)) or len(value) != len(args):
+            raise ValueError(f"{key}={value!r}: expected a list of {len(args)} values")
+        return tuple(_typed(a, v, f"{key}[{i}]") for i, (a, v) in enumerate(zip(args, value)))
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{key}={value!r}: expected a number")
+        if not math.isfinite(value):
+            raise ValueError(f"{key}={value!r}: must be finite")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError(f"{key}={value!r}: expected an integer")
+        return value
+    if hint in (bool, str):
+        if not isinstance(value, hint):
+            raise ValueError(f"{key}={value!r}: expected a {hint.__name__}")
+        return value
+    raise TypeError(f"{key}: unsupported field type {hint!r}")

@@ -74,7 +74,11 @@ class MotionConfig:
     max_joint_step: float = 0.05
     """Joint-space resolution of the path collision check (rad)."""
     waypoints: int = 8
-    """Waypoints of the returned path (what the video shows)."""
+    """Waypoints of a camera move's path; the PD controller tracks one per control step."""
+    settle_tolerance: float = 1e-3
+    """A move ends when every joint is this close to its goal (rad)..."""
+    max_settle_steps: int = 30
+    """... or after this many control steps holding the goal."""
     num_seeds: int = 24
     """IK seeds besides the current configuration."""
 

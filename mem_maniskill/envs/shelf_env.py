@@ -7,13 +7,13 @@ import os
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import sapien
 import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
 from mani_skill.utils import sapien_utils
-from mani_skill.utils.registration import register_env
-from mani_skill.utils.structs import Pose
+from mani_skill.utils.registration import register
 from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 
 from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
@@ -23,9 +23,10 @@ from mem_maniskill.envs.layout import Placement, sample_layout
 from mem_maniskill.envs.motion import ArmMove, MotionConfig, MotionPlanner, look_at_pose
 from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_push
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
-from mem_maniskill.envs.ur5 import CAMERA_LINK, UR5Mem
+from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
+from mem_maniskill.registration import MAX_EPISODE_STEPS
 
-CAMERA = "wrist_camera"
+CAMERA = WRIST_CAMERA
 HOME_VIEW = ((0.0, 0.42, 0.22), (0.0, 0.90, 0.05))
 """Camera position and look-at target of the home configuration (world, m)."""
 # OpenGL camera axes (x right, y up, z back) -> OpenCV (x right, y down, z forward).
@@ -55,7 +56,6 @@ def _quat_to_matrix(raw_pose: torch.Tensor) -> torch.Tensor:
     return m
 
 
-@register_env("MEM-Shelf-v1", max_episode_steps=200)
 class MEMShelfEnv(BaseEnv):
     """
     **Task Description:**
@@ -74,10 +74,16 @@ class MEMShelfEnv(BaseEnv):
       biased to the front, small ones to the back; no initial overlap; settled by physics.
 
     **Success Conditions:**
-    - none (a mapping task); `evaluate` reports objects that fell, tipped or left the board.
+    - none (a mapping task): `success` is always False; `fail` when an object fell, tipped
+      over or left the board. Reward modes: `sparse` (-1 on fail, else 0) and `none`.
+
+    Camera moves and pushes are skills: they advance the env through `step` with absolute
+    joint targets (`pd_joint_pos`), so `elapsed_steps`, TimeLimit and wrappers such as
+    RecordEpisode see every control step (pass the wrapped env as `step_env`).
     """
 
     SUPPORTED_ROBOTS = ["ur5_mem"]
+    SUPPORTED_REWARD_MODES = ("sparse", "none")
     agent: UR5Mem
 
     def __init__(
@@ -129,22 +135,6 @@ class MEMShelfEnv(BaseEnv):
         )
 
     @property
-    def _default_sensor_configs(self):
-        cam = self.task_config.camera
-        return [
-            CameraConfig(
-                CAMERA,
-                pose=sapien.Pose(),
-                width=cam.width,
-                height=cam.height,
-                fov=math.radians(cam.fov_y_deg),
-                near=cam.near,
-                far=cam.far,
-                mount=self.agent.robot.links_map["camera_link"],
-            )
-        ]
-
-    @property
     def _default_human_render_camera_configs(self):
         pose = sapien_utils.look_at([-1.05, -0.05, 0.80], [0.05, 0.72, 0.0])
         return CameraConfig(
@@ -153,11 +143,10 @@ class MEMShelfEnv(BaseEnv):
 
     def _load_agent(self, options: dict):
         super()._load_agent(options, sapien.Pose())
+        self.agent.camera_config = self.task_config.camera  # the agent's wrist camera
 
     def _load_scene(self, options: dict):
         cfg = self.task_config
-        self.shelf_scene = ShelfSceneBuilder(self.scene, cfg.shelf)
-        self.shelf_scene.build_static()
         if "layout" in options:
             layouts = self._given_layouts(options["layout"])
         else:
@@ -165,7 +154,8 @@ class MEMShelfEnv(BaseEnv):
                 sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
                 for i in range(self.num_envs)
             ]
-        self.shelf_scene.build_objects(layouts)
+        self.shelf_scene = ShelfSceneBuilder(self, cfg.shelf)
+        self.shelf_scene.build(layouts)
         if not hasattr(self, "_planner"):  # scene-independent: built once, not per rebuild
             self._static_world = static_collision_world(cfg.shelf, self.device)
             self._planner = MotionPlanner(self.device, self.motion_config)
@@ -194,49 +184,71 @@ class MEMShelfEnv(BaseEnv):
         label = torch.full((self.num_envs, max_id), BACKGROUND_LABEL, dtype=torch.long)
         instance = torch.zeros((self.num_envs, max_id), dtype=torch.long)
         for link in self.agent.robot.links:
-            for i, obj in enumerate(link._objs):
-                label[i if len(link._objs) > 1 else slice(None), obj.entity.per_scene_id] = (
-                    IGNORE_LABEL
-                )
+            ids = link.per_scene_id.long().cpu()
+            # One link object per env, or one shared by all envs.
+            rows = torch.arange(self.num_envs) if len(ids) == self.num_envs else slice(None)
+            label[rows, ids] = IGNORE_LABEL
         for j, actor in enumerate(self.shelf_scene.objects):
-            for i, obj in enumerate(actor._objs):
+            # `build_objects` merges one actor per env in env order.
+            for i, seg_id in enumerate(actor.per_scene_id.long().tolist()):
                 lay = self.shelf_scene.layouts[i]
                 if j < len(lay):
-                    label[i, obj.per_scene_id] = lay[j].label
-                    instance[i, obj.per_scene_id] = j + 1
+                    label[i, seg_id] = lay[j].label
+                    instance[i, seg_id] = j + 1
         self._seg_label = label.to(self.device)
         self._seg_instance = instance.to(self.device)
 
     # ------------------------------------------------------------------ episodes
     def _initialize_episode(self, env_idx: torch.Tensor, options: dict):
         with torch.device(self.device):
-            poses = self.shelf_scene.placement_poses(env_idx.cpu()).to(self.device)
-            for j, actor in enumerate(self.shelf_scene.objects):
-                actor.set_pose(sapien_pose_batch(poses[:, j]))
-                actor.set_linear_velocity(torch.zeros(len(env_idx), 3))
-                actor.set_angular_velocity(torch.zeros(len(env_idx), 3))
+            self.shelf_scene.initialize(env_idx)
             qpos = self.home_qpos().expand(len(env_idx), 6)
             self.agent.reset(qpos)
-            self._set_arm(qpos)
+            robot = self.agent.robot
+            robot.set_joint_drive_targets(qpos, joints=robot.get_active_joints())
 
     def reset(self, seed=None, options=None):
-        """ManiSkill reset, then settle the placed objects before the first observation."""
+        """ManiSkill reset, then settle the placed objects of the reset envs before the first
+        observation. `options["env_idx"]` resets only those envs (ManiSkill forbids that
+        together with a scene rebuild, so partial resets need `reconfiguration_freq=0`)."""
+        options = {} if options is None else options
+        if seed is not None:  # gymnasium's np_random too: ManiSkill's reset leaves it unset
+            gym.Env.reset(self, seed=int(seed if np.isscalar(seed) else seed[0]))
         _, info = super().reset(seed=seed, options=options)
-        self._settle(self.task_config.scene.settle_steps)
-        self._initial_object_poses = self._object_raw_poses().clone()
+        env_idx = torch.as_tensor(
+            options.get("env_idx", range(self.num_envs)), dtype=torch.long
+        ).cpu()
+        self._settle(env_idx, self.task_config.scene.settle_steps)
+        poses = self._object_raw_poses().clone()
+        if not hasattr(self, "_initial_object_poses") or info["reconfigure"]:
+            self._initial_object_poses = poses
+        self._initial_object_poses[env_idx.to(self.device)] = poses[env_idx.to(self.device)]
         info = {"reconfigure": info["reconfigure"]} | self.get_info()
         obs = self.get_obs(info)
         self._last_obs = obs
         return obs, info
 
-    def _settle(self, steps: int) -> None:
-        """Run physics with the arm held so placed objects come to rest."""
+    def _settle(self, env_idx: torch.Tensor, steps: int) -> None:
+        """Run physics (arm held by its drive targets) so the placed objects of `env_idx` come
+        to rest. Physics steps every env at once, so the other envs' states are put back."""
+        others = torch.tensor([i for i in range(self.num_envs) if i not in set(env_idx.tolist())])
+        kept = self.get_state_dict() if len(others) else None
         for _ in range(steps):
-            if self.gpu_sim_enabled:
-                self.scene._gpu_apply_all()
             self.scene.step()
-            if self.gpu_sim_enabled:
-                self.scene._gpu_fetch_all()
+        self._fetch_gpu_state()
+        if kept is not None:
+            rows = others.to(self.device)
+            kept = {g: {k: v[rows] for k, v in d.items()} for g, d in kept.items()}
+            self.set_state_dict(kept, rows)
+
+    def _fetch_gpu_state(self) -> None:
+        """Refresh the torch views of the GPU sim after `scene.step()` outside `env.step`.
+
+        ManiSkill 3.0.1 has no public call for this (its own `_step_action` and `reset` use
+        the scene's private `_gpu_fetch_all`), so this is the one place that uses it.
+        """
+        if self.gpu_sim_enabled:
+            self.scene._gpu_fetch_all()
 
     def home_qpos(self) -> torch.Tensor:
         """Joint configuration [1, 6] of the home camera view (IK nearest the rest pose, cached)."""
@@ -271,13 +283,41 @@ class MEMShelfEnv(BaseEnv):
         return fell, tipped
 
     def evaluate(self) -> dict:
+        """`success` (never: a mapping task), `fail` (an object fell, tipped or left the
+        board), `fell` (the same, kept for callers), `num_fallen` [B]."""
         fell, tipped = self.object_events()
         fallen = fell | tipped
         return {
-            "num_fallen": fallen.sum(dim=1),
-            "fell": fallen.any(dim=1),
             "success": torch.zeros_like(fallen[:, 0]),
+            "fail": fallen.any(dim=1),
+            "fell": fallen.any(dim=1),
+            "num_fallen": fallen.sum(dim=1),
         }
+
+    def compute_sparse_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
+        """-1 where an object fell or tipped over, else 0."""
+        return -info["fail"].float()
+
+    def _get_obs_extra(self, info: dict) -> dict:
+        """State obs modes: camera pose and the object poses, padded to `max_objects` slots
+        (zeros) so the observation space is the same for every scene."""
+        if not (self.obs_mode in ("state", "state_dict") or self.obs_mode_struct.state):
+            return {}
+        slots = self.task_config.scene.max_objects
+        poses = self._object_raw_poses() * self.shelf_scene.active_mask().to(self.device)[..., None]
+        padded = torch.zeros(self.num_envs, slots, 7, device=self.device)
+        padded[:, : min(slots, poses.shape[1])] = poses[:, :slots]
+        return {
+            "camera_pose": self.agent.camera_link.pose.raw_pose,
+            "object_poses": padded.flatten(1),
+        }
+
+    def step(self, action):
+        """ManiSkill step; NaN/inf actions raise ValueError before any physics runs."""
+        values = action.get("action") if isinstance(action, dict) else action
+        if values is not None and not torch.as_tensor(values).isfinite().all():
+            raise ValueError("action: contains NaN or inf")
+        return super().step(action)
 
     def object_primitives(self, env_index: int = 0) -> dict[str, torch.Tensor]:
         """The current object parts of one env as arrays (the mapping layer's Primitives)."""
@@ -335,11 +375,15 @@ class MEMShelfEnv(BaseEnv):
     # ------------------------------------------------------------------ camera
     def camera_frame(self, obs: dict | None = None) -> dict[str, torch.Tensor]:
         """Wrist camera frame in the mapping contract: depth [B,H,W] m, labels [B,H,W] class ids
-        (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb."""
-        if obs is None:
-            obs = self.get_obs()
-        data = obs["sensor_data"][CAMERA]
-        param = obs["sensor_param"][CAMERA]
+        (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb.
+
+        From `obs` when it holds the camera's data (visual obs modes), else rendered now: in
+        obs mode `none` the skills' control steps render nothing and views render only here.
+        """
+        if obs is not None and CAMERA in obs.get("sensor_data", {}):
+            data, param = obs["sensor_data"][CAMERA], obs["sensor_param"][CAMERA]
+        else:
+            data, param = self._render_wrist_camera()
         depth = data["depth"][..., 0].float() / 1000.0
         seg = data["segmentation"][..., 0].long()
         seg = seg.clamp(0, self._seg_label.shape[1] - 1)
@@ -355,6 +399,14 @@ class MEMShelfEnv(BaseEnv):
             "rgb": data["rgb"],
         }
 
+    def _render_wrist_camera(self) -> tuple[dict, dict]:
+        """Render rgb, depth and segmentation of the wrist camera in any obs mode."""
+        self.scene.update_render(update_sensors=True, update_human_render_cameras=False)
+        cam = self.scene.sensors[CAMERA]
+        cam.capture()
+        data = cam.get_obs(rgb=True, depth=True, segmentation=True, position=False)
+        return data, cam.get_params()
+
     def plan_camera_move(self, position, target, env_index: int = 0) -> ArmMove:
         """Plan (not execute) a camera move of env `env_index` to look from position at target."""
         qpos = self.agent.robot.get_qpos()[env_index]
@@ -365,12 +417,16 @@ class MEMShelfEnv(BaseEnv):
             self.collision_world(env_index),
         )
 
-    def move_camera(self, position, target, on_waypoint=None) -> list[ArmMove]:
+    def move_camera(
+        self, position, target, on_waypoint=None, step_env: gym.Env | None = None
+    ) -> list[ArmMove]:
         """Plan and execute camera moves for all envs (positions/targets [B, 3] or [3]).
 
-        The arm follows the interpolated joint path kinematically (joint targets held by the
-        PD drive), so objects are never disturbed; infeasible envs stay where they are.
-        `on_waypoint(k)` is called after each waypoint (e.g. to record a video frame).
+        The PD joint controller tracks the collision-checked straight joint path, one control
+        step (`env.step`) per waypoint, then holds the goal until the arm is still; objects
+        are not touched. Infeasible envs hold their configuration. `step_env`: the wrapped env
+        to step through (e.g. RecordEpisode), default this env. `on_waypoint(k)` is called
+        after each control step (e.g. to record a video frame).
         """
         pos = torch.as_tensor(position, dtype=torch.float32).reshape(-1, 3)
         tgt = torch.as_tensor(target, dtype=torch.float32).reshape(-1, 3)
@@ -380,13 +436,37 @@ class MEMShelfEnv(BaseEnv):
                 f"got {pos.shape[0]}/{tgt.shape[0]}"
             )
         moves = [self.plan_camera_move(pos[i], tgt[i], i) for i in range(self.num_envs)]
-        steps = max(m.path.shape[0] for m in moves)
-        for k in range(steps):
-            q = torch.stack([m.path[min(k, m.path.shape[0] - 1)] for m in moves]).to(self.device)
-            self._set_arm(q)
-            if on_waypoint is not None:
-                on_waypoint(k)
+        self._track([m.path for m in moves], on_waypoint, step_env)
         return moves
+
+    def _track(self, paths: list[torch.Tensor], on_step, step_env: gym.Env | None) -> None:
+        """Drive each env's joint path [T_i, 6] (one control step per waypoint), then hold
+        the last waypoints until every joint is within `settle_tolerance` of its target."""
+        cfg = self.motion_config
+        goal = torch.stack([p[-1] for p in paths]).to(self.device)
+        longest = max(len(p) for p in paths)
+        k = 0
+        for k in range(1, longest):
+            q = torch.stack([p[min(k, len(p) - 1)] for p in paths]).to(self.device)
+            self._drive(q, step_env)
+            if on_step is not None:
+                on_step(k)
+        for h in range(cfg.max_settle_steps):
+            error = (self.agent.robot.get_qpos() - goal).abs().max()
+            if float(error) < cfg.settle_tolerance:
+                break
+            self._drive(goal, step_env)
+            if on_step is not None:
+                on_step(k + 1 + h)
+
+    def _drive(self, qpos: torch.Tensor, step_env: gym.Env | None) -> None:
+        """One control step towards absolute joint targets [B, 6] (`pd_joint_pos`)."""
+        if self.control_mode != "pd_joint_pos":
+            raise ValueError(
+                f"control_mode={self.control_mode!r}: camera moves and pushes drive "
+                "'pd_joint_pos' targets"
+            )
+        (self if step_env is None else step_env).step(qpos)
 
     # ------------------------------------------------------------------ pushes
     def plan_push(self, start, direction, length: float, env_index: int = 0) -> PushPlan:
@@ -404,13 +484,16 @@ class MEMShelfEnv(BaseEnv):
             self.home_qpos()[0],
         )
 
-    def execute_push(self, start, direction, length, on_step=None) -> list[PushResult]:
+    def execute_push(
+        self, start, direction, length, on_step=None, step_env: gym.Env | None = None
+    ) -> list[PushResult]:
         """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float).
 
-        Outside the shelf the arm moves kinematically along its collision-checked path; from
-        the pre-approach pose on, the arm is driven by joint PD targets in the physics
-        simulation, so what it touches is pushed for real. Infeasible envs hold still.
-        `on_step(k)` is called after every waypoint / control step (e.g. for video frames).
+        The PD joint controller tracks the collision-checked path to the pre-approach pose,
+        then the in-shelf waypoints at the push speed, so what the tool touches is pushed for
+        real. Every control step is an `env.step` (of `step_env`, e.g. a RecordEpisode
+        wrapper, if given). Infeasible envs hold still. `on_step(k)` is called after every
+        control step (e.g. for video frames).
         """
         start = torch.as_tensor(start, dtype=torch.float32).reshape(-1, 2)
         direction = torch.as_tensor(direction, dtype=torch.float32).reshape(-1, 2)
@@ -423,8 +506,8 @@ class MEMShelfEnv(BaseEnv):
         ]
         before = self._object_raw_poses().clone()
         fell0, tipped0 = self.object_events()
-        self._push_transit(plans, on_step)
-        self._push_inside(plans, on_step)
+        self._push_transit(plans, on_step, step_env)
+        self._push_inside(plans, on_step, step_env)
         after = self._object_raw_poses()
         fell1, tipped1 = self.object_events()
         moved = (after[..., :2] - before[..., :2]).norm(dim=-1)
@@ -445,20 +528,13 @@ class MEMShelfEnv(BaseEnv):
             )
         return results
 
-    def _push_transit(self, plans: list[PushPlan], on_step) -> None:
-        """Kinematic move of each feasible env to its pre-approach pose."""
+    def _push_transit(self, plans: list[PushPlan], on_step, step_env: gym.Env | None) -> None:
+        """Each feasible env tracks its collision-checked path to the pre-approach pose."""
         q_now = self.agent.robot.get_qpos().clone()
-        n = self.motion_config.waypoints
-        for k in range(n):
-            q = q_now.clone()
-            for i, p in enumerate(plans):
-                if p.feasible:
-                    q[i] = p.transit[round(k * (len(p.transit) - 1) / max(n - 1, 1))]
-            self._set_arm(q)
-            if on_step is not None:
-                on_step(k)
+        paths = [p.transit if p.feasible else q_now[i : i + 1] for i, p in enumerate(plans)]
+        self._track(paths, on_step, step_env)
 
-    def _push_inside(self, plans: list[PushPlan], on_step) -> None:
+    def _push_inside(self, plans: list[PushPlan], on_step, step_env: gym.Env | None) -> None:
         """Drive the joint targets through the in-shelf waypoints at the push speed (physics)."""
         cfg = self.push_config
         per_wp = max(1, round(cfg.waypoint_spacing * self.control_freq / cfg.speed))
@@ -470,34 +546,24 @@ class MEMShelfEnv(BaseEnv):
                 if p.feasible:
                     target[i] = p.inside[min(k, len(p.inside) - 1)]
             for s in range(per_wp):
-                self._step_action(prev + (target - prev) * (s + 1) / per_wp)
+                self._drive(prev + (target - prev) * (s + 1) / per_wp, step_env)
                 if on_step is not None:
                     on_step(k)
             prev = target
             at_stroke_end = any(p.feasible and k == p.stroke[1] for p in plans)
             if at_stroke_end or k == longest - 1:
                 for _ in range(cfg.settle_steps):
-                    self._step_action(target)
-
-    def _set_arm(self, qpos: torch.Tensor) -> None:
-        self.agent.robot.set_qpos(qpos)
-        self.agent.robot.set_qvel(torch.zeros_like(qpos))
-        robot = self.agent.robot
-        robot.set_joint_drive_targets(qpos, joints=robot.get_active_joints())
-        if self.gpu_sim_enabled:
-            self.scene._gpu_apply_all()
-            self.scene.px.gpu_update_articulation_kinematics()
-            self.scene._gpu_fetch_all()
+                    self._drive(target, step_env)
 
 
-def sapien_pose_batch(raw: torch.Tensor) -> Pose:
-    """ManiSkill Pose from raw [B, 7] poses."""
-    return Pose.create_from_pq(raw[:, :3], raw[:, 3:])
+register("MEM-Shelf-v1", MEMShelfEnv, max_episode_steps=MAX_EPISODE_STEPS["MEM-Shelf-v1"])
+"""ManiSkill's registry (its tools look env IDs up there); the gymnasium ID is registered
+lazily by `import mem_maniskill`."""
 
 
 def make_shelf_env(
     num_envs: int = 1,
-    obs_mode: str = "rgb+depth+segmentation",
+    obs_mode: str = "none",
     render_mode: str | None = None,
     sim_backend: str = "auto",
     **kwargs: Any,
@@ -506,6 +572,8 @@ def make_shelf_env(
 
     sim_backend "auto": GPU physics when CUDA is available and num_envs > 1, else CPU.
     Rendering uses the CUDA renderer when a GPU is present, else the CPU (lavapipe) one.
+    obs_mode "none": the skills' control steps render nothing and `camera_frame()` renders the
+    wrist camera when a view is taken; a visual obs mode renders it at every control step.
     """
     cuda = torch.cuda.is_available()
     if sim_backend == "auto":

@@ -1,7 +1,8 @@
 """Shelf scene builder: the static shelf compartment, the robot pedestal, the floor and the
 procedural objects of each parallel environment.
 
-Kept apart from the task like ManiSkill's TableSceneBuilder. The static geometry is defined
+A ManiSkill `SceneBuilder` (`build` at reconfiguration, `initialize` at episode reset), kept
+apart from the task like ManiSkill's TableSceneBuilder. The static geometry is defined
 once (`static_boxes`) and used both to build SAPIEN actors and the planner's collision world.
 """
 
@@ -12,9 +13,9 @@ from dataclasses import dataclass
 import numpy as np
 import sapien
 import torch
-from mani_skill.envs.scene import ManiSkillScene
 from mani_skill.utils.building.ground import build_ground
-from mani_skill.utils.structs import Actor
+from mani_skill.utils.scene_builder.scene_builder import SceneBuilder
+from mani_skill.utils.structs import Actor, Pose
 from sapien.physx import PhysxMaterial
 
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
@@ -86,16 +87,32 @@ def _yaw_pose(x: float, y: float, z: float, yaw: float) -> sapien.Pose:
     return sapien.Pose(p=[x, y, z], q=[np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
 
 
-class ShelfSceneBuilder:
-    """Builds the world of `MEM-Shelf-v1` into a ManiSkill scene."""
+class ShelfSceneBuilder(SceneBuilder):
+    """Builds the world of `MEM-Shelf-v1` into the scene of a ManiSkill env."""
 
-    def __init__(self, scene: ManiSkillScene, shelf: ShelfGeometry):
-        self.scene = scene
+    def __init__(self, env, shelf: ShelfGeometry):
+        super().__init__(env, robot_init_qpos_noise=0.0)
         self.shelf = shelf
         self.material = PhysxMaterial(static_friction=0.6, dynamic_friction=0.5, restitution=0.0)
         self.objects: list[Actor] = []
         """One merged actor per object slot; slot j of env i holds layouts[i][j]."""
         self.layouts: list[list[Placement]] = []
+
+    def build(self, layouts: list[list[Placement]]) -> None:
+        """Static world and one object actor per slot, from one layout per env."""
+        self.build_static()
+        self.build_objects(layouts)
+        self.scene_objects = {a.name: a for a in self.objects}
+        self.movable_objects = dict(self.scene_objects)
+
+    def initialize(self, env_idx: torch.Tensor) -> None:
+        """Objects of the envs `env_idx` at their placements, at rest."""
+        poses = self.placement_poses(env_idx.cpu()).to(self.env.device)
+        n = len(env_idx)
+        for j, actor in enumerate(self.objects):
+            actor.set_pose(Pose.create_from_pq(poses[:, j, :3], poses[:, j, 3:]))
+            actor.set_linear_velocity(torch.zeros(n, 3, device=self.env.device))
+            actor.set_angular_velocity(torch.zeros(n, 3, device=self.env.device))
 
     def build_static(self) -> None:
         """Floor, pedestal and shelf (static actors with collision)."""

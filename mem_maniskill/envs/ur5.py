@@ -10,6 +10,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import importlib.metadata
+import math
 import os
 import tempfile
 import xml.etree.ElementTree as ET
@@ -20,6 +21,10 @@ import sapien
 from mani_skill.agents.base_agent import BaseAgent, Keyframe
 from mani_skill.agents.controllers import PDJointPosControllerConfig
 from mani_skill.agents.registration import register_agent
+from mani_skill.sensors.camera import CameraConfig
+
+from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.resources import asset_path
 
 ARM_JOINTS = (
     "shoulder_pan_joint",
@@ -30,8 +35,9 @@ ARM_JOINTS = (
     "wrist_3_joint",
 )
 CAMERA_LINK = "camera_link"
+WRIST_CAMERA = "wrist_camera"
+"""Sensor name of the wrist RGB-D camera (obs["sensor_data"]["wrist_camera"])."""
 PUSH_TIP = "push_tip"
-OVERLAY = Path(__file__).resolve().parents[2] / "assets" / "robot" / "ur5_wrist_overlay.urdf"
 # Links of the original URDF with no mass (ROS frames) that the overlay replaces.
 _DROPPED_LINKS = {"world", "base", "ee_link", "tool0"}
 
@@ -74,7 +80,7 @@ def ur5_urdf_text() -> str:
             "filename",
             mesh.get("filename").replace("package://example-robot-data/", _share_prefix()),
         )
-    for el in ET.parse(OVERLAY).getroot():
+    for el in ET.parse(asset_path("robot", "ur5_wrist_overlay.urdf")).getroot():
         root.append(el)
     root.set("name", "ur5_mem")
     return ET.tostring(root, encoding="unicode")
@@ -108,7 +114,7 @@ REST_QPOS = np.array([1.5708, -1.9, 1.9, -1.57, -1.5708, 0.0], dtype=np.float32)
 
 @register_agent()
 class UR5Mem(BaseAgent):
-    """UR5 (6 DOF) with a pusher and a wrist camera; joint position control."""
+    """UR5 (6 DOF) with a pusher and a wrist RGB-D camera; joint position control."""
 
     uid = "ur5_mem"
     fix_root_link = True
@@ -116,6 +122,8 @@ class UR5Mem(BaseAgent):
     keyframes = dict(rest=Keyframe(pose=sapien.Pose(), qpos=REST_QPOS))
     # Collision-group-2 bits 0..15 are used for the SRDF pairs below.
     _SRDF_BIT0 = 0
+    camera_config: WristCamera = WristCamera()
+    """Intrinsics of the wrist camera; a task sets its own before the sensors are built."""
 
     def __init__(self, *args, **kwargs):
         self.urdf_path = ur5_urdf_path()
@@ -144,6 +152,22 @@ class UR5Mem(BaseAgent):
                 use_delta=True,
             ),
         )
+
+    @property
+    def _sensor_configs(self):
+        cam = self.camera_config
+        return [
+            CameraConfig(
+                WRIST_CAMERA,
+                pose=sapien.Pose(),
+                width=cam.width,
+                height=cam.height,
+                fov=math.radians(cam.fov_y_deg),
+                near=cam.near,
+                far=cam.far,
+                mount=self.robot.links_map[CAMERA_LINK],
+            )
+        ]
 
     def _after_loading_articulation(self):
         links = self.robot.links_map

@@ -152,6 +152,7 @@ class _Episode:
     """State of one episode: models, proposer, sampler, selector, belief; executes actions."""
 
     def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
+        self.env = env  # skills step through its wrappers (TimeLimit, RecordEpisode)
         self.u = env.unwrapped
         self.method, self.cfg, self.seed = method, cfg, seed
         self.updater = load_observation_updater(cfg.obs_weights, cfg.device)
@@ -208,7 +209,9 @@ class _Episode:
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 
     def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
-        self.u.move_camera(view.position[None], view.target[None], on_waypoint=on_waypoint)
+        self.u.move_camera(
+            view.position[None], view.target[None], on_waypoint=on_waypoint, step_env=self.env
+        )
         frame = self.u.camera_frame(self.u.get_obs())
         evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
         self.belief = self.updater.update(self.belief, evidence)
@@ -217,7 +220,9 @@ class _Episode:
 
     def execute_push(self, option: PushOption, on_waypoint) -> dict:
         p = option.push
-        res = self.u.execute_push(p.start, p.direction, p.length, on_step=on_waypoint)[0]
+        res = self.u.execute_push(
+            p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
+        )[0]
         self.belief = option.belief
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
