@@ -18,10 +18,9 @@ def data_dir(name: Literal["assets", "tasks"]) -> Path:
     """The folder of package data `name`; FileNotFoundError if neither location has it."""
     if name not in DATA_FOLDERS:
         raise ValueError(f"name={name!r}: allowed {', '.join(DATA_FOLDERS)}")
-    try:
-        root = Path(str(importlib.resources.files(f"mem_maniskill.{name}")))
-    except ModuleNotFoundError:
-        root = Path(__file__).resolve().parents[1] / name
+    root = Path(str(importlib.resources.files("mem_maniskill") / name))  # installed
+    if not root.is_dir():
+        root = Path(__file__).resolve().parents[1] / name  # a source checkout
     if not root.is_dir():
         raise FileNotFoundError(f"package data folder {name}/ not found (looked at {root})")
     return root
