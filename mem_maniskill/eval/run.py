@@ -5,6 +5,11 @@ what it did); DIR/summary.json is written atomically at the end; DIR/rollout.mp4
 scene, the wrist camera and the top-down belief, with the push sampler's targets, corridors,
 candidates and the chosen push drawn on it for push steps; for each push chosen by the
 informed sampler, DIR/push_stages_<step>.png shows its four stages (paper Fig. 3).
+
+The folder belongs to one run (`DIR/.lock`); a rerun first deletes the previous run's files
+(only those names). `--record REC` wraps the env in ManiSkill's RecordEpisode: REC/0.mp4 (the
+scene camera at every control step) and REC/trajectory.h5 + .json, which ManiSkill's
+`replay_trajectory` reads. Inputs are checked before anything is written.
 """
 
 from __future__ import annotations
@@ -15,6 +20,7 @@ from pathlib import Path
 
 import imageio.v2 as imageio
 import numpy as np
+from mani_skill.utils.wrappers.record import RecordEpisode
 from tqdm import tqdm
 
 from mem_maniskill.envs.shelf_env import make_shelf_env
@@ -25,7 +31,7 @@ from mem_maniskill.eval.visualize import (
     side_by_side,
     upscale,
 )
-from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.fileio import config_json, output_lock, write_json_atomic
 from mem_maniskill.planning.loop import (
     EpisodeConfig,
     EpisodeLog,
@@ -50,8 +56,28 @@ class RunConfig:
     video: bool = True
     """Write rollout.mp4 (renders during motions: slower)."""
     frame_every: int = 4
-    """Video: keep every n-th frame during arm motions."""
+    """Video: keep every n-th frame during arm motions (control steps)."""
+    record: Path | None = None
+    """Also record the episode with ManiSkill's RecordEpisode into this folder (video of every
+    control step, trajectory.h5/.json for `replay_trajectory`)."""
     episode: EpisodeConfig = field(default_factory=EpisodeConfig)
+
+    def validate(self) -> None:
+        """Every field, before anything is built or written (ValueError naming the field)."""
+        get_method(self.method)
+        if self.seed < 0:
+            raise ValueError(f"seed={self.seed}: must be >= 0")
+        if self.budget < 1:
+            raise ValueError(f"budget={self.budget}: must be >= 1")
+        if self.frame_every < 1:
+            raise ValueError(f"frame_every={self.frame_every}: must be >= 1")
+        if self.record is not None and Path(self.record).resolve() == Path(self.out).resolve():
+            raise ValueError(f"record={self.record}: must differ from out")
+        self.episode.validate()
+
+
+RUN_FILES = ("steps.jsonl", "summary.json", "rollout.mp4", "push_stages_*.png")
+"""What a run writes into its folder (a rerun deletes these first)."""
 
 
 class _Recorder:
@@ -61,7 +87,7 @@ class _Recorder:
         self.u = env.unwrapped
         self.cfg = cfg
         self.out = out
-        self.lines = (out / "steps.jsonl").open("w")
+        self.lines = None  # opened at the first step: a run that fails early leaves no file
         self.frames: list[np.ndarray] = []
         self.map = None
         self.calls = 0
@@ -82,6 +108,8 @@ class _Recorder:
             self.frame()
 
     def on_step(self, ctx: StepContext) -> None:
+        if self.lines is None:
+            self.lines = (self.out / "steps.jsonl").open("w")
         self.lines.write(json.dumps(ctx.step) + "\n")
         self.lines.flush()
         self.bar.update(1)
@@ -100,7 +128,8 @@ class _Recorder:
         self.frames += [self.frames[-1]] * 3  # hold the step's result a little
 
     def close(self, out: Path) -> None:
-        self.lines.close()
+        if self.lines is not None:
+            self.lines.close()
         self.bar.close()
         if self.cfg.video and self.frames:
             # Frames before the first map have no map panel: pad all to one size.
@@ -114,28 +143,31 @@ class _Recorder:
 
 def run(cfg: RunConfig) -> EpisodeLog:
     """Run the episode and write steps.jsonl, summary.json and rollout.mp4 under cfg.out."""
+    cfg.validate()
     method = get_method(cfg.method)
-    if cfg.budget < 1:
-        raise ValueError(f"budget={cfg.budget}: must be >= 1")
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    ep = cfg.episode
-    env = make_shelf_env(
-        camera_width=ep.camera_width, camera_height=ep.camera_height, render_mode="rgb_array"
-    )
-    rec = _Recorder(env, out, cfg, cfg.budget)
-    try:
-        log = run_episode(
-            cfg.seed,
-            method,
-            cfg.budget,
-            ep,
-            env,
-            rec.on_step,
-            rec.on_waypoint if cfg.video else None,
+    with output_lock(cfg.out) as out:
+        for pattern in RUN_FILES:
+            for stale in out.glob(pattern):
+                stale.unlink()
+        ep = cfg.episode
+        env = make_shelf_env(
+            camera_width=ep.camera_width, camera_height=ep.camera_height, render_mode="rgb_array"
         )
-    finally:
-        rec.close(out)
-        env.close()
-    write_json_atomic(out / "summary.json", {**log.summary, "config": config_json(cfg)})
+        if cfg.record is not None:
+            env = RecordEpisode(env, str(cfg.record), save_video=True, trajectory_name="trajectory")
+        rec = _Recorder(env, out, cfg, cfg.budget)
+        try:
+            log = run_episode(
+                cfg.seed,
+                method,
+                cfg.budget,
+                ep,
+                env,
+                rec.on_step,
+                rec.on_waypoint if cfg.video else None,
+            )
+        finally:
+            rec.close(out)
+            env.close()
+        write_json_atomic(out / "summary.json", {**log.summary, "config": config_json(cfg)})
     return log

@@ -110,6 +110,12 @@ class EpisodeConfig:
             raise ValueError(f"completion={self.completion}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
+        if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
+            raise ValueError(
+                f"camera_width/camera_height={self.camera_width}x{self.camera_height}: "
+                "allowed 8..4096"
+            )
+        self.view_vig.validate("view_vig.")
         self.selector.validate()
         self.informed.validate()
 

@@ -33,6 +33,14 @@ class VIGConfig:
     chunk: int = 16
     """Views processed at once (memory)."""
 
+    def validate(self, prefix: str = "") -> None:
+        self.camera.validate()
+        if self.max_range <= 0:
+            raise ValueError(f"{prefix}max_range={self.max_range}: must be > 0")
+        for name in ("stride", "chunk"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{prefix}{name}={getattr(self, name)}: must be >= 1")
+
 
 def entropy(p: torch.Tensor) -> torch.Tensor:
     """Binary entropy in nats, exactly 0 at p in {0, 1}."""

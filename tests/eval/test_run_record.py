@@ -1,0 +1,103 @@
+"""`mem run --record`: ManiSkill's RecordEpisode sees every control step of a mapping episode
+(the recorded actions replay to the recorded final state); the output folder belongs to one
+run; bad inputs are refused before anything is written."""
+
+import json
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+from mem_maniskill.cli import main
+from mem_maniskill.fileio import LOCK_NAME
+
+SMALL = ["--episode.camera-width", "64", "--episode.camera-height", "48"]
+RUN = ["run", "--method", "random-view", "--seed", "200003", "--budget", "1", "--no-video"]
+
+
+def _final_states(path) -> dict[str, np.ndarray]:
+    """The last recorded pose (p, q) of every actor and articulation root of traj_0."""
+    with h5py.File(path) as f:
+        g = f["traj_0/env_states"]
+        return {f"{k}/{n}": g[k][n][-1][:7] for k in g for n in g[k]}
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """One short `mem run --record` episode into a folder left by a dead run."""
+    tmp = tmp_path_factory.mktemp("record")
+    out, rec = tmp / "ep", tmp / "rec"
+    out.mkdir()
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    (out / LOCK_NAME).write_text(str(dead.pid))  # left by a run that died: taken over
+    for name in ("rollout.mp4", "push_stages_009.png", "notes.txt"):
+        (out / name).write_text("old")
+    main(RUN + ["--out", str(out), "--record", str(rec), *SMALL])
+    return out, rec
+
+
+def test_run_owns_its_folder_and_clears_its_stale_files(recorded):
+    out, _ = recorded
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "steps.jsonl", "summary.json"]
+
+
+def test_record_writes_video_and_every_control_step(recorded):
+    _, rec = recorded
+    assert (rec / "0.mp4").stat().st_size > 10_000
+    meta = json.loads((rec / "trajectory.json").read_text())
+    with h5py.File(rec / "trajectory.h5") as f:
+        actions = f["traj_0/actions"][:]
+        assert len(f["traj_0/env_states/articulations/ur5_mem"]) == len(actions) + 1
+    assert len(actions) == meta["episodes"][0]["elapsed_steps"] >= 8  # a camera move's steps
+    assert actions.shape[1] == 6 and np.isfinite(actions).all()
+
+
+def test_maniskill_replay_tool_reproduces_the_final_state(recorded):
+    """Replaying the actions alone (not the states) ends where the episode ended: every
+    motion of the episode went through env.step."""
+    _, rec = recorded
+    code = (
+        "import sys, mem_maniskill\n"  # registers the env IDs for the tool's gym.make
+        "from mani_skill.trajectory.replay_trajectory import main, parse_args\n"
+        "main(parse_args(sys.argv[1:]))"
+    )
+    args = ["--traj-path", str(rec / "trajectory.h5"), "--save-traj", "--allow-failure"]
+    done = subprocess.run(
+        [sys.executable, "-c", code, *args, "--obs-mode", "none"], capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr[-2000:]
+    (replayed,) = rec.glob("trajectory.none.pd_joint_pos.*.h5")
+    final, again = _final_states(rec / "trajectory.h5"), _final_states(replayed)
+    assert final.keys() == again.keys() and len(final) > 3
+    for name, value in final.items():
+        np.testing.assert_allclose(again[name], value, atol=1e-4, err_msg=name)
+
+
+def test_output_folder_belongs_to_one_run(tmp_path):
+    out = tmp_path / "ep"
+    out.mkdir()
+    (out / LOCK_NAME).write_text(str(os.getpid()))  # a live process owns it
+    with pytest.raises(RuntimeError, match="another run .* is writing"):
+        main(RUN + ["--out", str(out), *SMALL])
+    assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--frame-every", "0"], "frame_every=0: must be >= 1"),
+        (["--seed", "-5"], "seed=-5: must be >= 0"),
+        (["--budget", "0"], "budget=0: must be >= 1"),
+        (["--episode.view-vig.stride", "0"], "view_vig.stride=0: must be >= 1"),
+        (["--episode.camera-width", "-3"], "camera_width/camera_height=-3x"),
+    ],
+)
+def test_bad_inputs_are_refused_before_anything_is_written(tmp_path, args, message):
+    out = tmp_path / "ep"
+    with pytest.raises(ValueError, match=message):
+        main(["run", "--out", str(out), *args])
+    assert not out.exists()
