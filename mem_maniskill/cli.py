@@ -5,12 +5,14 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import tyro
 
 from mem_maniskill.cnabu.generate import GenerateConfig
 from mem_maniskill.cnabu.train import TrainConfig
+from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig
@@ -25,6 +27,8 @@ class SceneConfig:
 
     seed: int = 3
     """Scene seed."""
+    task: Path | None = None
+    """Task spec YAML (default: the shipped tasks/shelf.yaml)."""
     json: bool = False
     """Print JSON instead of a table."""
 
@@ -51,7 +55,10 @@ def scene(cfg: SceneConfig) -> list[dict]:
     """Build the scene of `cfg.seed` (settled) and print each object."""
     from mem_maniskill.envs.shelf_env import make_shelf_env
 
-    env = make_shelf_env(obs_mode="none")
+    if cfg.seed < 0:
+        raise ValueError(f"seed={cfg.seed}: must be >= 0")
+    task = ShelfTaskConfig.from_yaml(cfg.task) if cfg.task is not None else None
+    env = make_shelf_env(obs_mode="none", task_config=task)
     env.reset(seed=cfg.seed)
     objects = env.unwrapped.scene_objects()
     env.close()

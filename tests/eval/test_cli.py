@@ -17,6 +17,16 @@ def test_scene_json(capsys):
     assert 1 <= o["class_id"] <= 14 and len(o["position"]) == 3
 
 
+def test_scene_with_a_task_spec(capsys):
+    from mem_maniskill.envs.config import tasks_dir
+
+    main(["scene", "--seed", "7", "--task", str(tasks_dir() / "shelf_sparse.yaml"), "--json"])
+    data = json.loads(capsys.readouterr().out)
+    assert 10 <= data["num_objects"] <= 20  # the sparse spec's range, not 15-30
+    with pytest.raises(ValueError, match="seed=-1"):
+        main(["scene", "--seed", "-1"])
+
+
 def test_demo_writes_metrics_video_maps(tmp_path, capsys):
     out = tmp_path / "demo"
     main(
