@@ -84,7 +84,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     gt_img = label_image(gt.semantics)
 
     def record(_k: int) -> None:
-        cam = u.camera_frame(u.get_obs())["rgb"][0].cpu().numpy()
+        cam = u.camera_frame()["rgb"][0].cpu().numpy()
         maps = np.concatenate([upscale(belief_image(belief), 240), upscale(gt_img, 240)], axis=0)
         frames.append(side_by_side([u.render()[0].cpu().numpy(), cam, maps]))
 
@@ -97,7 +97,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
             position[None], target[None], on_waypoint=record if cfg.video else None
         )[0]
         if move.feasible:
-            frame = u.camera_frame(u.get_obs())
+            frame = u.camera_frame()
             evidence = fuse(Observation.from_frame(frame, cfg.device), grid, fusion)
             belief = updater.update(belief, evidence)
         m = map_metrics(belief, gt)

@@ -94,7 +94,7 @@ class _Recorder:
         self.bar = tqdm(total=budget, desc=f"{cfg.method} seed {cfg.seed}", unit="step")
 
     def frame(self, map_img: np.ndarray | None = None) -> None:
-        cam = self.u.camera_frame(self.u.get_obs())["rgb"][0].cpu().numpy()
+        cam = self.u.camera_frame()["rgb"][0].cpu().numpy()
         parts = [self.u.render()[0].cpu().numpy(), cam]
         if map_img is not None:
             self.map = map_img

@@ -218,7 +218,7 @@ class _Episode:
         self.u.move_camera(
             view.position[None], view.target[None], on_waypoint=on_waypoint, step_env=self.env
         )
-        frame = self.u.camera_frame(self.u.get_obs())
+        frame = self.u.camera_frame()
         evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
         self.belief = self.updater.update(self.belief, evidence)
         if view.index is not None:
