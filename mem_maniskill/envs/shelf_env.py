@@ -12,7 +12,7 @@ import sapien
 import torch
 from mani_skill.envs.sapien_env import BaseEnv
 from mani_skill.sensors.camera import CameraConfig
-from mani_skill.utils import sapien_utils
+from mani_skill.utils import common, sapien_utils
 from mani_skill.utils.registration import register
 from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 
@@ -238,8 +238,7 @@ class MEMShelfEnv(BaseEnv):
         self._fetch_gpu_state()
         if kept is not None:
             rows = others.to(self.device)
-            kept = {g: {k: v[rows] for k, v in d.items()} for g, d in kept.items()}
-            self.set_state_dict(kept, rows)
+            self.set_state_dict(common.index_dict_array(kept, rows), rows)
 
     def _fetch_gpu_state(self) -> None:
         """Refresh the torch views of the GPU sim after `scene.step()` outside `env.step`.
