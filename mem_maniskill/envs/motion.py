@@ -75,7 +75,7 @@ class MotionConfig:
     """Joint-space resolution of the path collision check (rad)."""
     waypoints: int = 8
     """Waypoints of a camera move's path; the PD controller tracks one per control step."""
-    settle_tolerance: float = 1e-3
+    settle_tolerance: float = 1e-4
     """A move ends when every joint is this close to its goal (rad)..."""
     max_settle_steps: int = 30
     """... or after this many control steps holding the goal."""
