@@ -117,6 +117,7 @@ def bench_env(cfg) -> dict:
         t = time.perf_counter()
         env.reset(seed=cfg.seed + s)
         resets.append(time.perf_counter() - t)
+    u.camera_frame()  # the first render builds the render pipeline (seconds): not timed
     plan, move, render, feasible = [], [], [], 0
     views = view_sequence("fixed", u.task_config.shelf, cfg.seed)
     for _ in range(cfg.frames):
