@@ -53,7 +53,9 @@ class DemoConfig:
     camera_width: int = 640
     camera_height: int = 480
     video: bool = True
-    """Write rollout.mp4 (renders every waypoint: slower)."""
+    """Write rollout.mp4 (renders during camera moves: slower)."""
+    frame_every: int = 3
+    """Video: keep every n-th control step of a camera move (about 25 steps each)."""
     device: str = "cpu"
     """Torch device of the map."""
 
@@ -62,6 +64,8 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     """Run the demo episode and write its artefacts; returns the per-step metrics."""
     if cfg.steps < 1:
         raise ValueError(f"steps={cfg.steps}: must be >= 1")
+    if cfg.frame_every < 1:
+        raise ValueError(f"frame_every={cfg.frame_every}: must be >= 1")
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     env = make_shelf_env(
@@ -83,7 +87,9 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     frames: list[np.ndarray] = []
     gt_img = label_image(gt.semantics)
 
-    def record(_k: int) -> None:
+    def record(k: int) -> None:
+        if k % cfg.frame_every:
+            return
         cam = u.camera_frame()["rgb"][0].cpu().numpy()
         maps = np.concatenate([upscale(belief_image(belief), 240), upscale(gt_img, 240)], axis=0)
         frames.append(side_by_side([u.render()[0].cpu().numpy(), cam, maps]))
