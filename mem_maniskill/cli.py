@@ -12,6 +12,7 @@ import tyro
 
 from mem_maniskill.cnabu.generate import GenerateConfig
 from mem_maniskill.cnabu.train import TrainConfig
+from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.eval.belief_eval import EvalBeliefConfig
 from mem_maniskill.eval.demo import DemoConfig
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig
@@ -28,6 +29,8 @@ class SceneConfig:
 
     seed: int = 3
     """Scene seed."""
+    task: Path | None = None
+    """Task spec YAML (default: the shipped tasks/shelf.yaml)."""
     json: bool = False
     """Print JSON instead of a table."""
     task: Path | None = None
@@ -78,7 +81,10 @@ def scene(cfg: SceneConfig) -> list[dict]:
     from mem_maniskill.envs.shelf_env import make_shelf_env
     from mem_maniskill.eval.hardness import scene_hardness
 
-    env = make_shelf_env(obs_mode="none", task_config=cfg.task)
+    if cfg.seed < 0:
+        raise ValueError(f"seed={cfg.seed}: must be >= 0")
+    task = ShelfTaskConfig.from_yaml(cfg.task) if cfg.task is not None else None
+    env = make_shelf_env(obs_mode="none", task_config=task)
     hardness = scene_hardness(env, cfg.seed)
     objects = env.unwrapped.scene_objects()
     env.close()

@@ -15,6 +15,7 @@ import yaml
 
 from mem_maniskill.envs.catalogue import CATALOGUE
 from mem_maniskill.fileio import config_from_dict
+from mem_maniskill.resources import data_dir
 
 
 @dataclass
@@ -35,6 +36,18 @@ class ShelfGeometry:
     """Thickness of boards and walls (m)."""
     floor_z: float = -0.70
     """z of the floor; the robot pedestal and the cabinet stand on it (m)."""
+
+    def validate(self) -> None:
+        for name in ("width", "depth", "clear_height", "thickness"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"shelf.{name}={getattr(self, name)}: must be > 0")
+        if self.front_y <= 0:
+            raise ValueError(f"shelf.front_y={self.front_y}: must be > 0 (in front of the robot)")
+        if not self.floor_z < self.board_z - self.thickness:
+            raise ValueError(
+                f"shelf.floor_z={self.floor_z}: must lie below the board "
+                f"(board_z - thickness = {self.board_z - self.thickness})"
+            )
 
     @property
     def interior_min(self) -> tuple[float, float, float]:
@@ -87,6 +100,12 @@ class SceneDistribution:
                 raise ValueError(f"scene.{name}={getattr(self, name)}: need 0 < min <= max")
         if self.min_hidden_objects < 0:
             raise ValueError(f"scene.min_hidden_objects={self.min_hidden_objects}: must be >= 0")
+        if self.min_gap < 0:
+            raise ValueError(f"scene.min_gap={self.min_gap}: must be >= 0")
+        if self.max_attempts < 1:
+            raise ValueError(f"scene.max_attempts={self.max_attempts}: must be >= 1")
+        if self.settle_steps < 0:
+            raise ValueError(f"scene.settle_steps={self.settle_steps}: must be >= 0")
 
 
 @dataclass
@@ -105,8 +124,8 @@ class WristCamera:
         return self.height / 2 / math.tan(math.radians(self.fov_y_deg) / 2)
 
     def validate(self) -> None:
-        if self.width < 8 or self.height < 8:
-            raise ValueError(f"camera.width/height={self.width}x{self.height}: must be >= 8")
+        if not (8 <= self.width <= 4096 and 8 <= self.height <= 4096):
+            raise ValueError(f"camera.width/height={self.width}x{self.height}: allowed 8..4096")
         if not 10.0 <= self.fov_y_deg <= 120.0:
             raise ValueError(f"camera.fov_y_deg={self.fov_y_deg}: allowed 10..120")
         if not 0.0 < self.near < self.far:
@@ -149,6 +168,7 @@ class ShelfTaskConfig:
     splits: SeedSplits = field(default_factory=SeedSplits)
 
     def validate(self) -> ShelfTaskConfig:
+        self.shelf.validate()
         self.scene.validate()
         self.camera.validate()
         self.splits.validate()
@@ -174,8 +194,8 @@ class ShelfTaskConfig:
 
 
 def tasks_dir() -> Path:
-    """The folder of YAML task specs (`$MEM_TASKS_DIR`, else the repository's `tasks/`)."""
-    d = Path(os.environ.get("MEM_TASKS_DIR", Path(__file__).resolve().parents[2] / "tasks"))
+    """The folder of YAML task specs (`$MEM_TASKS_DIR`, else the package's `tasks/`)."""
+    d = Path(os.environ["MEM_TASKS_DIR"]) if "MEM_TASKS_DIR" in os.environ else data_dir("tasks")
     if not d.is_dir():
         raise FileNotFoundError(f"task spec folder {d} not found; set MEM_TASKS_DIR")
     return d

@@ -121,6 +121,7 @@ def bench_env(cfg) -> dict:
         t = time.perf_counter()
         env.reset(seed=cfg.seed + s)
         resets.append(time.perf_counter() - t)
+    u.camera_frame()  # the first render builds the render pipeline (seconds): not timed
     reference = MotionPlanner(u.device, MotionConfig(ik="iterative", broad_phase=False))
     plan, plan_ref, move, render, feasible, agree = [], [], [], [], 0, 0
     views = view_sequence("fixed", u.task_config.shelf, cfg.seed)

@@ -134,6 +134,12 @@ class EpisodeConfig:
             raise ValueError(f"completion={self.completion}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
+        if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
+            raise ValueError(
+                f"camera_width/camera_height={self.camera_width}x{self.camera_height}: "
+                "allowed 8..4096"
+            )
+        self.view_vig.validate("view_vig.")
         self.selector.validate()
         self.informed.validate()
 
@@ -178,6 +184,7 @@ class _Episode:
 
     def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
         """`seed`: the `episode_seed` of the random choices (the scene is already reset)."""
+        self.env = env  # skills step through its wrappers (TimeLimit, RecordEpisode)
         self.u = env.unwrapped
         self.method, self.cfg, self.seed = method, cfg, seed
         self.updater = load_observation_updater(cfg.obs_weights, cfg.device)
@@ -241,8 +248,10 @@ class _Episode:
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 
     def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
-        self.u.move_camera(view.position[None], view.target[None], on_waypoint=on_waypoint)
-        frame = self.u.camera_frame(self.u.get_obs())
+        self.u.move_camera(
+            view.position[None], view.target[None], on_waypoint=on_waypoint, step_env=self.env
+        )
+        frame = self.u.camera_frame()
         evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
         self.belief = self.updater.update(self.belief, evidence)
         self.views.observed(view, evidence)
@@ -251,7 +260,9 @@ class _Episode:
 
     def execute_push(self, option: PushOption, on_waypoint) -> dict:
         p = option.push
-        res = self.u.execute_push(p.start, p.direction, p.length, on_step=on_waypoint)[0]
+        res = self.u.execute_push(
+            p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
+        )[0]
         self.belief = option.belief
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())

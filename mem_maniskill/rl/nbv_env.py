@@ -22,7 +22,7 @@ from typing import Any
 import gymnasium as gym
 import torch
 from gymnasium.vector.utils import batch_space
-from mani_skill.utils.registration import register_env
+from mani_skill.utils.registration import register
 
 from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
@@ -33,6 +33,7 @@ from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.planning.views import ViewSpace
+from mem_maniskill.registration import MAX_EPISODE_STEPS
 from mem_maniskill.rl.observation import (
     History,
     NBVObsConfig,
@@ -47,7 +48,7 @@ from mem_maniskill.rl.observation import (
 )
 
 ENV_ID = "MEM-ShelfNBV-v1"
-DEFAULT_BUDGET = 40
+DEFAULT_BUDGET = MAX_EPISODE_STEPS[ENV_ID]
 
 
 @dataclass
@@ -69,7 +70,6 @@ class NBVConfig:
         return self
 
 
-@register_env(ENV_ID, max_episode_steps=DEFAULT_BUDGET)
 class MEMShelfNBVEnv(MEMShelfEnv):
     """
     **Task Description:**
@@ -243,3 +243,7 @@ class MEMShelfNBVEnv(MEMShelfEnv):
 
     def compute_dense_reward(self, obs: Any, action: torch.Tensor, info: dict) -> torch.Tensor:
         return self._reward
+
+
+register(ENV_ID, MEMShelfNBVEnv, max_episode_steps=DEFAULT_BUDGET)
+"""ManiSkill's registry; the gymnasium ID is registered lazily by `import mem_maniskill`."""
