@@ -4,7 +4,9 @@ of view evidences, plus a JSON manifest (seeds, config, counts).
 Layout of a shard file `shard_NNNNN.h5`: one group per scene `scene_<seed>` holding
 `gt_occupancy` [X,Y,Z] bool, `gt_semantics` [X,Y] uint8, `ev_occupied` / `ev_free`
 [K,X,Y,Z] bool, `ev_semantic` [K,X,Y] int8 (-1 unseen), `actions` [K,6]; attributes `seed`;
-and, for push data, a subgroup `push` (attributes `start`, `end`, `width`, `z`, `collision`;
+and, for push data, a subgroup `push` (attributes `start`, `end`, `width`, `z`, `heading`,
+`roll`, `footprint` (the gripper's corners at the start; older shards lack the last three),
+`collision`;
 `gt_occupancy_after`, `gt_semantics_after`, per-object `displacement`).
 Shards are written to a temporary name and renamed when complete, so a crashed run leaves
 no half shard and a rerun resumes with the missing ones.
@@ -25,33 +27,22 @@ import torch
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import SweptVolume
 
 MANIFEST = "manifest.json"
 FORMAT_VERSION = 1
+SWEPT_KEYS = ("start", "end", "heading", "roll", "footprint", "z")
 
 
 @dataclass
 class PushRecord:
-    """A physical push after the views: its parameters and the scene after it."""
+    """A physical push after the views: what the gripper swept and the scene after it."""
 
-    start: np.ndarray
-    end: np.ndarray
-    width: float
-    z: np.ndarray
+    swept: SweptVolume
     gt_occupancy_after: np.ndarray
     gt_semantics_after: np.ndarray
     displacement: np.ndarray
     collision: bool
-
-    @property
-    def swept(self) -> dict:
-        """The push as `PushResult.swept`: start, end, width, z range."""
-        return {
-            "start": self.start.tolist(),
-            "end": self.end.tolist(),
-            "width": self.width,
-            "z": self.z.tolist(),
-        }
 
 
 @dataclass
@@ -99,9 +90,12 @@ def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
             g.create_dataset("actions", data=r.actions.astype(np.float32))
             if r.push is not None:
                 p = g.create_group("push")
-                for k in ("start", "end", "z"):
-                    p.attrs[k] = np.asarray(getattr(r.push, k), dtype=np.float64)
-                p.attrs["width"] = r.push.width
+                sw = r.push.swept
+                for k in ("start", "end", "z", "footprint"):
+                    p.attrs[k] = np.asarray(getattr(sw, k), dtype=np.float64)
+                p.attrs["width"] = sw.width
+                p.attrs["heading"] = sw.heading
+                p.attrs["roll"] = sw.roll
                 p.attrs["collision"] = bool(r.push.collision)
                 p.create_dataset("gt_occupancy_after", data=r.push.gt_occupancy_after, **opts)
                 p.create_dataset(
@@ -142,11 +136,15 @@ def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
 
 
 def _read_push(p: h5py.Group) -> PushRecord:
+    a = p.attrs
+    if "footprint" in a:
+        swept = SweptVolume.from_dict({k: np.asarray(a[k]).tolist() for k in SWEPT_KEYS})
+    else:  # shards written before the footprint was stored: the tool led along the stroke
+        swept = SweptVolume.band(
+            tuple(a["start"]), tuple(a["end"]), float(a["width"]), tuple(a["z"])
+        )
     return PushRecord(
-        np.asarray(p.attrs["start"]),
-        np.asarray(p.attrs["end"]),
-        float(p.attrs["width"]),
-        np.asarray(p.attrs["z"]),
+        swept,
         p["gt_occupancy_after"][()],
         p["gt_semantics_after"][()],
         p["displacement"][()],

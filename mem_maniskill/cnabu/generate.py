@@ -29,6 +29,7 @@ from mem_maniskill.cnabu.data import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.envs.pushing import FAN_DEG, fan_direction
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
@@ -177,8 +178,7 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
     weight = np.exp(-np.clip(depth, 0, None) / 0.1)
     for _ in range(tries):
         o = objects[rng.choice(len(objects), p=weight / weight.sum())]
-        angle = np.pi / 2 + rng.uniform(-np.pi / 3, np.pi / 3)
-        d = np.array([np.cos(angle), np.sin(angle)])
+        d = fan_direction(rng.uniform(*FAN_DEG))
         start = start_behind(o, d)
         length = rng.uniform(0.05, 0.25)
         try:
@@ -189,12 +189,8 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
             continue
         res = u.execute_push(start, d, length)[0]
         after = ground_truth(Primitives(**u.object_primitives()), grid)
-        sw = res.swept
         return PushRecord(
-            np.asarray(sw["start"]),
-            np.asarray(sw["end"]),
-            float(sw["width"]),
-            np.asarray(sw["z"]),
+            res.swept,
             after.occupancy.numpy(),
             after.semantics.numpy(),
             res.displacement.numpy(),

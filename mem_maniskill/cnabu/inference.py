@@ -18,6 +18,7 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.push_prior import rigid_push
+from mem_maniskill.mapping.swept import SweptVolume
 
 WEIGHTS_DIR = Path(__file__).resolve().parents[2] / "assets" / "weights"
 
@@ -101,15 +102,9 @@ class PushPredictor:
         self.device = device
 
     @torch.no_grad()
-    def predict(self, belief: Belief, swept: dict) -> tuple[Belief, torch.Tensor]:
-        """`swept`: the push's start, end, width and z range (as `PushResult.swept`)."""
-        maps = push_maps(
-            torch.tensor(swept["start"]),
-            torch.tensor(swept["end"]),
-            float(swept["width"]),
-            tuple(swept["z"]),
-            self.grid,
-        )
+    def predict(self, belief: Belief, swept: SweptVolume) -> tuple[Belief, torch.Tensor]:
+        """`swept`: what the gripper sweeps in the push (as `PushResult.swept`)."""
+        maps = push_maps(swept, self.grid)
         b = belief.to(self.device)
         rigid = rigid_push(b, swept, self.grid) if self.model.cfg.base == "rigid" else None
         return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device), rigid)

@@ -22,7 +22,7 @@ from torch import nn
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, update
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.swept import swept_mask
+from mem_maniskill.mapping.swept import SweptVolume, swept_cells
 
 
 @dataclass
@@ -141,16 +141,13 @@ class ObservationCNABU(nn.Module):
         return params_to_belief(base + self.net(x), self.cfg.height_bins)
 
 
-def push_maps(
-    start: torch.Tensor, end: torch.Tensor, width: float, z: tuple[float, float], grid: GridSpec
-) -> torch.Tensor:
+def push_maps(sv: SweptVolume, grid: GridSpec) -> torch.Tensor:
     """[5, X, Y] push encoding: swept footprint, start and end blobs, direction (dx, dy) on
     the footprint."""
-    swept = (
-        swept_mask(tuple(start.tolist()), tuple(end.tolist()), width, z, grid).any(dim=-1).float()
-    )
+    swept = swept_cells(sv, grid).float()
+    start, end = torch.tensor(sv.start), torch.tensor(sv.end)
     c = grid.centers()[:, :, 0, :2]
-    sigma = 2 * grid.voxel_size + width / 4
+    sigma = 2 * grid.voxel_size + sv.width / 4
 
     def blob(p: torch.Tensor) -> torch.Tensor:
         return torch.exp(-((c - p.float()) ** 2).sum(-1) / (2 * sigma**2))

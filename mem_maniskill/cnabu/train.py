@@ -262,9 +262,7 @@ class PushTask:
             if r.push is None:
                 continue
             p = r.push
-            maps = push_maps(
-                torch.from_numpy(p.start), torch.from_numpy(p.end), p.width, tuple(p.z), self.grid
-            )
+            maps = push_maps(p.swept, self.grid)
             occ_after = torch.from_numpy(p.gt_occupancy_after)
             sem_after = torch.from_numpy(p.gt_semantics_after.astype("int64"))
             changed = (occ_after != torch.from_numpy(r.gt_occupancy)).any(dim=-1) | (

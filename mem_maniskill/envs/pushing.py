@@ -1,11 +1,23 @@
 """Physical pushes with the UR5's pusher: plan (IK + collision checks) and the tool path.
 
 A push is a start point on the board, a direction and a length (5-25 cm), executed with the
-pusher's tool point (`push_tip`, between the finger tips) at a fixed height above the board
-and the gripper pointing into the shelf. The arm moves collision-free to a pre-approach pose
-in front of the shelf, enters along +y to the start point (the way must be free of objects),
-pushes, backs off and leaves the shelf the way it came; everything inside the shelf is
-simulated physics (PD joint targets), so pushed objects slide, topple or fall for real.
+pusher's tool point (`push_tip`, between the closed fingers' tips) at a fixed height above the
+board and the gripper's approach axis horizontal. The arm moves collision-free to a
+pre-approach pose in front of the shelf and enters in a straight line to the start point,
+pushes, backs off and leaves the shelf the way it came in; everything inside the shelf is
+simulated physics (PD joint targets), so whatever the gripper touches on the way in or during
+the stroke slides, topples or falls for real.
+
+Entry rule: the gripper's yaw is the entry heading and stays fixed through entry, stroke and
+exit. The headings tried, in order, are the stroke's own heading clipped into the cone the
+arm reaches (`entry_cone_deg`), then headings stepped from it toward straight in (+y); the
+first with a feasible plan is taken. So a push into the shelf or obliquely sideways is made
+with the fingers leading along the stroke, a sideways or backward-oblique one with the side
+of the gripper as it points into the shelf at the steepest reachable angle.
+
+Refused only for what a real controller refuses: no IK, joint limits, a discontinuous joint
+path, self-collision and the arm against the shelf's boards and walls (and, outside the shelf
+where the arm moves kinematically, against anything). Contact with objects is not checked.
 """
 
 from __future__ import annotations
@@ -13,32 +25,46 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.envs.kinematics import LINKS
 from mem_maniskill.envs.motion import MotionPlanner
 from mem_maniskill.envs.ur5 import PUSH_TIP
+from mem_maniskill.mapping.swept import SweptVolume
 
-# Tool frame of a push: z (gripper axis) into the shelf (+y), fingers side by side along x,
-# camera on top (tool -y is world +z).
-_TOOL_ROTATION = torch.tensor([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
+FAN_DEG = (60.0, 300.0)
+"""The paper's push directions around a target (deg, 0 = toward the robot (-y), 90 = +x,
+180 = +y into the shelf): everything but the 120 deg that would push toward the robot."""
+
+ROLLS = (0, 90)
+"""Tool rolls: 0 = fingers side by side horizontally (camera on top), 90 = stacked vertically."""
 
 
 @dataclass
 class PushConfig:
-    """Geometry and timing of pushes."""
+    """Geometry and timing of pushes (gripper dimensions: Robotiq 2F-85, closed)."""
 
-    tool_height: float = 0.04
-    """Height of the tool point above the board (m); the gripper body clears the board."""
+    tool_height: float = 0.06
+    """Height of the tool point above the board (m)."""
     min_length: float = 0.05
     max_length: float = 0.25
     via_height: float = 0.20
     """The tool descends to the pre-approach pose from this much higher (m)."""
     approach_offset: float = 0.10
     """The pre-approach pose is this far in front of the shelf's front edge (m)."""
+    entry_cone_deg: tuple[float, float] = (30.0, 150.0)
+    """Range of gripper yaws tried (deg, 0 = +x, 90 = +y straight into the shelf)."""
+    entry_step_deg: float = 30.0
+    """Step of the fallback headings from the clipped stroke heading toward +y (deg)."""
     waypoint_spacing: float = 0.01
     """Cartesian spacing of tool waypoints (m)."""
+    ik_chunk: int = 8
+    """Waypoints solved per batched IK call, each chunk seeded by the previous one's end."""
+    ik_branches: int = 3
+    """Distinct IK branches at the pre-approach pose tried per heading (elbow, wrist)."""
     speed: float = 0.10
     """Tool speed inside the shelf (m/s)."""
     back_off: float = 0.03
@@ -46,51 +72,104 @@ class PushConfig:
     settle_steps: int = 40
     """Control steps with the arm still after the stroke and at the end (objects come to rest)."""
     tool_width: float = 0.09
-    """Width of the swept volume (the gripper body, m)."""
-    tool_half_height: float = 0.0325
-    """Half height of the gripper body around the tool point (m)."""
-    approach_margin: float = 0.005
-    """Clearance the arm keeps from objects while entering the shelf (m)."""
+    """Gripper body across the fingers (m)."""
+    tool_depth: float = 0.065
+    """Gripper body across the fingers' plane (m)."""
+    camera_reach: float = 0.065
+    """How far the wrist camera's housing reaches from the gripper axis on its side (m)."""
+    tool_ahead: float = 0.01
+    """The finger tips reach this far ahead of the tool point (m)."""
+    tool_back: float = 0.23
+    """The gripper and the wrist's last link reach this far behind the tool point (m)."""
+    board_clearance: float = 0.01
+    """Least gap between the gripper body and the board (m)."""
+
+    def body_z(self, roll: int) -> tuple[float, float]:
+        """Height range of the gripper body around the tool point (m, relative)."""
+        if roll == 0:  # fingers side by side, the camera housing on top
+            return (-self.tool_depth / 2, self.camera_reach)
+        return (-self.tool_width / 2, self.tool_width / 2)
+
+    def body_across(self, roll: int) -> tuple[float, float]:
+        """Extent of the body across its axis, to the right (-) and left (+) of it (m)."""
+        if roll == 0:
+            return (-self.tool_width / 2, self.tool_width / 2)
+        return (-self.tool_depth / 2, self.camera_reach)  # the camera on the left
+
+    def validate(self) -> None:
+        lo = min(self.body_z(r)[0] for r in ROLLS)
+        if self.tool_height + lo < self.board_clearance:
+            raise ValueError(
+                f"push.tool_height={self.tool_height}: the gripper body (down to {lo} m) must "
+                f"clear the board by board_clearance={self.board_clearance} m"
+            )
+        a, b = self.entry_cone_deg
+        if not 0.0 <= a <= 90.0 <= b <= 180.0:
+            raise ValueError(
+                f"push.entry_cone_deg={self.entry_cone_deg}: need 0 <= a <= 90 <= b <= 180"
+            )
+        if not 0.0 < self.entry_step_deg <= 90.0:
+            raise ValueError(f"push.entry_step_deg={self.entry_step_deg}: allowed (0, 90]")
+        if not 0.0 < self.min_length <= self.max_length:
+            raise ValueError(f"push.min_length/max_length={self.min_length}/{self.max_length}")
 
 
-@dataclass
-class PushPlan:
-    """A planned push for one env: joint paths and the Cartesian stroke."""
-
-    feasible: bool
-    reason: str
-    """'ok', 'unreachable', 'joint_limits', 'discontinuous', 'approach_blocked:<obstacle>',
-    'collision:<obstacle>' (the arm would hit the shelf), 'self_collision'."""
-    start: torch.Tensor
-    end: torch.Tensor
-    transit: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 6))
-    """[T, 6] collision-free joint path to the pre-approach pose (executed kinematically)."""
-    inside: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 6))
-    """[T, 6] joint waypoints: enter, push, back off, leave (executed in physics)."""
-    stroke: tuple[int, int] = (0, 0)
-    """Index range of `inside` that is the push stroke."""
-
-    def swept(self, cfg: PushConfig, shelf: ShelfGeometry) -> dict:
-        """Swept volume of the gripper body along the stroke (see `swept_volume`)."""
-        return swept_volume(self.start.tolist(), self.end.tolist(), cfg, shelf)
+def fan_direction(deg: float) -> np.ndarray:
+    """Unit (x, y) direction of a fan angle (`FAN_DEG` convention)."""
+    a = math.radians(deg - 90.0)
+    return np.array([math.cos(a), math.sin(a)])
 
 
-def swept_volume(start, end, cfg: PushConfig, shelf: ShelfGeometry) -> dict:
-    """Swept volume of the gripper body along a stroke start -> end (x, y): start, end, width
-    and z range; the push CNABU's input (`PushPredictor.predict`)."""
+def fan_angle(direction) -> float:
+    """Fan angle (deg in [0, 360)) of an (x, y) direction; inverse of `fan_direction`."""
+    return (math.degrees(math.atan2(float(direction[1]), float(direction[0]))) + 90.0) % 360.0
+
+
+def tool_rotation(yaw: float, roll: int) -> torch.Tensor:
+    """[3, 3] tool frame: z (approach axis) horizontal at `yaw`; roll 0: gripper -y (camera
+    side) up, fingers along x side by side; roll 90: gripper x up, fingers stacked."""
+    z = torch.tensor([math.cos(yaw), math.sin(yaw), 0.0])
+    side = torch.tensor([math.sin(yaw), -math.cos(yaw), 0.0])  # right of the axis
+    up = torch.tensor([0.0, 0.0, 1.0])
+    x, y = (side, -up) if roll == 0 else (up, side)
+    return torch.stack([x, y, z], dim=1)
+
+
+def swept_volume(
+    start, end, yaw: float, roll: int, cfg: PushConfig, shelf: ShelfGeometry
+) -> SweptVolume:
+    """What the gripper body (at `yaw`, `roll`) sweeps along the stroke start -> end (x, y):
+    the push CNABU's input (`PushPredictor.predict`)."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    left = np.array([-a[1], a[0]])
+    r, lf = cfg.body_across(roll)
+    s = np.asarray([float(v) for v in start])
+    corners = [
+        s + along * a + across * left
+        for along, across in (
+            (-cfg.tool_back, r),
+            (cfg.tool_ahead, r),
+            (cfg.tool_ahead, lf),
+            (-cfg.tool_back, lf),
+        )
+    ]
+    z0, z1 = cfg.body_z(roll)
     z = shelf.board_z + cfg.tool_height
-    return {
-        "start": [float(v) for v in start],
-        "end": [float(v) for v in end],
-        "width": cfg.tool_width,
-        "z": [z - cfg.tool_half_height, z + cfg.tool_half_height],
-    }
+    return SweptVolume(
+        (float(s[0]), float(s[1])),
+        tuple(float(v) for v in end),
+        float(yaw),
+        int(roll),
+        tuple((float(c[0]), float(c[1])) for c in corners),
+        (z + z0, z + z1),
+    )
 
 
 def validate_push(
     start: torch.Tensor,
     direction: torch.Tensor,
     length: float,
+    roll: int,
     cfg: PushConfig,
     shelf: ShelfGeometry,
 ) -> None:
@@ -104,11 +183,57 @@ def validate_push(
         raise ValueError("direction: must be a non-zero vector")
     if not (math.isfinite(length) and cfg.min_length <= length <= cfg.max_length):
         raise ValueError(f"length={length}: allowed {cfg.min_length}..{cfg.max_length} m")
+    if roll not in ROLLS:
+        raise ValueError(f"roll={roll}: allowed {ROLLS}")
     x0, y0, _ = shelf.interior_min
     x1, y1, _ = shelf.interior_max
     if not (x0 <= float(start[0]) <= x1 and y0 - cfg.approach_offset <= float(start[1]) <= y1):
         raise ValueError(
-            f"start={start.tolist()}: must lie on the board x in [{x0}, {x1}], y <= {y1}"
+            f"start={start.tolist()}: must lie on the board x in [{x0}, {x1}], "
+            f"y in [{y0 - cfg.approach_offset}, {y1}]"
+        )
+
+
+def entry_headings(direction: torch.Tensor, cfg: PushConfig) -> list[float]:
+    """Gripper yaws (rad) tried for a stroke along `direction`, in order (see module doc)."""
+    lo, hi = cfg.entry_cone_deg
+    deg = math.degrees(math.atan2(float(direction[1]), float(direction[0])))
+    if deg < -90.0:  # backward strokes to the left clip to the left edge of the cone
+        deg += 360.0
+    first = min(max(deg, lo), hi)
+    out = [first]
+    while abs(out[-1] - 90.0) > 1e-6:
+        step = min(cfg.entry_step_deg, abs(90.0 - out[-1]))
+        out.append(out[-1] + math.copysign(step, 90.0 - out[-1]))
+    return [math.radians(d) for d in out]
+
+
+@dataclass
+class PushPlan:
+    """A planned push for one env: joint paths and the Cartesian stroke."""
+
+    feasible: bool
+    reason: str
+    """'ok', 'unreachable', 'joint_limits', 'discontinuous', 'collision:<obstacle>' (the arm
+    would hit the shelf, or anything outside it), 'self_collision'."""
+    start: torch.Tensor
+    end: torch.Tensor
+    heading: float = math.pi / 2
+    """Gripper yaw (rad) through entry, stroke and exit."""
+    roll: int = 0
+    entry: torch.Tensor = field(default_factory=lambda: torch.zeros(2))
+    """(x, y) of the pre-approach pose the tool enters from."""
+    transit: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 6))
+    """[T, 6] collision-free joint path to the pre-approach pose (executed kinematically)."""
+    inside: torch.Tensor = field(default_factory=lambda: torch.zeros(0, 6))
+    """[T, 6] joint waypoints: enter, push, back off, leave (executed in physics)."""
+    stroke: tuple[int, int] = (0, 0)
+    """Index range of `inside` that is the push stroke."""
+
+    def swept(self, cfg: PushConfig, shelf: ShelfGeometry) -> SweptVolume:
+        """Swept volume of the gripper body along the stroke (see `swept_volume`)."""
+        return swept_volume(
+            self.start.tolist(), self.end.tolist(), self.heading, self.roll, cfg, shelf
         )
 
 
@@ -116,6 +241,193 @@ def _line(a: torch.Tensor, b: torch.Tensor, spacing: float) -> torch.Tensor:
     n = max(1, int(math.ceil(float((b - a).norm()) / spacing)))
     s = torch.linspace(0, 1, n + 1)[1:, None]
     return a + s * (b - a)
+
+
+@dataclass
+class _ToolPath:
+    """Tool points of one push: via, descent (to the pre-approach pose), enter, stroke, leave."""
+
+    points: torch.Tensor
+    entry: torch.Tensor
+    n_descent: int
+    n_enter: int
+    n_stroke: int
+
+
+def _tool_path(
+    start: torch.Tensor, end: torch.Tensor, yaw: float, cfg: PushConfig, shelf: ShelfGeometry
+) -> _ToolPath:
+    """The tool enters along its axis from `approach_offset` in front of the shelf, and
+    leaves backwards along it after backing off the stroke."""
+    z = shelf.board_z + cfg.tool_height
+    axis = torch.tensor([math.cos(yaw), math.sin(yaw)])
+    front = shelf.front_y - cfg.approach_offset
+
+    def outside(p: torch.Tensor) -> torch.Tensor:  # back along the axis to y = front
+        return p - axis * (float(p[1]) - front) / float(axis[1])
+
+    d = (end - start) / (end - start).norm()
+    back = end - cfg.back_off * d
+    pre = outside(start)
+
+    def p3(p: torch.Tensor) -> torch.Tensor:
+        return torch.tensor([float(p[0]), float(p[1]), z])
+
+    enter = _line(p3(pre), p3(start), cfg.waypoint_spacing)
+    stroke = _line(p3(start), p3(end), cfg.waypoint_spacing)
+    leave = torch.cat(
+        [
+            _line(p3(end), p3(back), cfg.waypoint_spacing),
+            _line(p3(back), p3(outside(back)), cfg.waypoint_spacing),
+        ]
+    )
+    # Outside the shelf the tool first goes to a pose `via_height` above the pre-approach pose
+    # and descends from there: a straight joint line from a camera view down to the board's
+    # height can swing the gripper through the shelf's front edge.
+    via = p3(pre) + torch.tensor([0.0, 0.0, cfg.via_height])
+    descent = _line(via, p3(pre), cfg.waypoint_spacing)
+    points = torch.cat([via[None], descent, enter, stroke, leave])
+    return _ToolPath(points, pre, len(descent), len(enter), len(stroke))
+
+
+def _follow(
+    planner: MotionPlanner, q0: torch.Tensor, poses: torch.Tensor, chunk: int
+) -> torch.Tensor | None:
+    """Joint solutions [T, 6] along tool poses [T, 4, 4] from q0 on its IK branch; None
+    where IK fails. Chunks of waypoints are solved as one batch from the last solution."""
+    kin = planner.kin[PUSH_TIP]
+    out, q = [], q0
+    for k in range(0, len(poses), chunk):
+        sol = kin.ik(poses[k : k + chunk], q[None])
+        if not bool(sol.converged.all()):
+            return None
+        qs = planner.nearest_equivalent(sol.qpos[:, 0], q[None].expand(len(sol.qpos), 6), PUSH_TIP)
+        out.append(qs)
+        q = qs[-1]
+    return torch.cat(out)
+
+
+def _plan_heading(
+    planner: MotionPlanner,
+    current: torch.Tensor,
+    start: torch.Tensor,
+    end: torch.Tensor,
+    yaw: float,
+    roll: int,
+    world: CollisionWorld,
+    static: CollisionWorld,
+    cfg: PushConfig,
+    shelf: ShelfGeometry,
+    home: torch.Tensor | None,
+) -> PushPlan:
+    """Plan one push with the gripper at `yaw` (see `plan_push`)."""
+    path = _tool_path(start, end, yaw, cfg, shelf)
+    plan = PushPlan(False, "unreachable", start, end, yaw, roll, path.entry)
+    kin = planner.kin[PUSH_TIP]
+    dev = kin.device
+    poses = torch.eye(4).repeat(len(path.points), 1, 1)
+    poses[:, :3, :3] = tool_rotation(yaw, roll)
+    poses[:, :3, 3] = path.points
+    poses = poses.to(dev)
+    candidates, reason = planner.ik_candidates(current, poses[0], PUSH_TIP)
+    if len(candidates) == 0:
+        plan.reason = reason
+        return plan
+    reasons = []
+    for q_via in _branches(candidates, cfg.ik_branches):
+        reason, transit, inside = _follow_branch(
+            planner, current, q_via, poses, path.n_descent, world, static, home, cfg
+        )
+        if reason == "ok":
+            n_enter = 1 + path.n_enter
+            plan.feasible, plan.reason = True, "ok"
+            plan.transit, plan.inside = transit, inside
+            plan.stroke = (n_enter - 1, n_enter + path.n_stroke)
+            return plan
+        reasons.append(reason)
+    plan.reason = reasons[0]
+    return plan
+
+
+def _branches(candidates: torch.Tensor, count: int) -> list[torch.Tensor]:
+    """Up to `count` IK solutions that differ in some joint by more than 0.3 rad (distinct
+    branches: elbow, wrist), nearest first."""
+    out: list[torch.Tensor] = []
+    for q in candidates:
+        if all(float((q - o).abs().max()) > 0.3 for o in out):
+            out.append(q)
+            if len(out) == count:
+                break
+    return out
+
+
+def _follow_branch(
+    planner: MotionPlanner,
+    current: torch.Tensor,
+    q_via: torch.Tensor,
+    poses: torch.Tensor,
+    n_out: int,
+    world: CollisionWorld,
+    static: CollisionWorld,
+    home: torch.Tensor | None,
+    cfg: PushConfig,
+) -> tuple[str, torch.Tensor | None, torch.Tensor | None]:
+    """(reason, transit, inside) of the tool path on the IK branch of `q_via`; cheap checks
+    first, the transit (checked against everything) last."""
+    kin = planner.kin[PUSH_TIP]
+    q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    if q_in is None:
+        return "unreachable", None, None
+    if not bool(kin.within_limits(q_in).all()):
+        return "joint_limits", None, None
+    full = torch.cat([q_via[None], q_in])
+    if float((full[1:] - full[:-1]).abs().max()) > 0.25:
+        return "discontinuous", None, None
+    inside = full[n_out:]
+    hit, reason = _inside_collision(planner, inside, static)
+    if hit:
+        return reason, None, None
+    transit, reason = _transit(planner, current, q_via, full[1 : n_out + 1], world, home)
+    return reason, transit, inside
+
+
+def _transit(
+    planner: MotionPlanner,
+    current: torch.Tensor,
+    q_via: torch.Tensor,
+    descent: torch.Tensor,
+    world: CollisionWorld,
+    home: torch.Tensor | None,
+) -> tuple[torch.Tensor | None, str]:
+    """Collision-free joint path current -> via -> pre-approach pose (checked against
+    everything: it is executed kinematically), through `home` when the direct one collides."""
+    transit = torch.cat([planner.dense_path(current, q_via), descent])
+    hit, reason = planner.path_collision(transit, world)
+    if hit and home is not None:
+        # From some camera views the straight line clips the shelf: go through home.
+        home = home.to(current.device).float()
+        transit = torch.cat(
+            [planner.dense_path(current, home), planner.dense_path(home, q_via), descent]
+        )
+        hit, reason = planner.path_collision(transit, world)
+    return (None, reason) if hit else (transit, "ok")
+
+
+def _inside_collision(
+    planner: MotionPlanner, inside: torch.Tensor, static: CollisionWorld
+) -> tuple[bool, str]:
+    """The in-shelf path against the shelf's boards and walls, and the arm against itself.
+    The gripper body clears the board by the tool height (`PushConfig.validate`); its
+    conservative spheres would touch it, so only the other links are checked against it."""
+    hit, reason = planner.path_collision(inside, static.without("board"), margin=0.0)
+    if hit:
+        return hit, reason
+    board = static.without(*[n for n in static.names if n != "board"])
+    centers, radii = planner.kin[PUSH_TIP].spheres(inside)
+    arm = planner.kin[PUSH_TIP].sphere_link != LINKS.index("gripper")
+    if bool((board.clearance(centers[:, arm], radii[arm]) < 0.0).any()):
+        return True, "collision:board"
+    return False, "ok"
 
 
 def plan_push(
@@ -129,103 +441,27 @@ def plan_push(
     cfg: PushConfig,
     shelf: ShelfGeometry,
     home: torch.Tensor | None = None,
+    roll: int = 0,
 ) -> PushPlan:
-    """Plan one push: IK along the whole tool path, collision checks, continuity. `home`: a
-    configuration to route the transit through when the direct one collides."""
+    """Plan one push: the entry headings of `entry_headings` in order, the first feasible
+    wins (else the first heading's refusal). IK along the whole tool path, collision checks
+    against the shelf, continuity. `home`: a configuration to route the transit through
+    when the direct one collides."""
+    cfg.validate()
     start, direction = start.float().cpu(), direction.float().cpu()
-    validate_push(start, direction, float(length), cfg, shelf)
+    validate_push(start, direction, float(length), roll, cfg, shelf)
     d = direction / direction.norm()
     end = start + float(length) * d
-    z = shelf.board_z + cfg.tool_height
-    front = shelf.front_y - cfg.approach_offset
-    pre = torch.tensor([float(start[0]), front, z])
-    p_start = torch.tensor([float(start[0]), float(start[1]), z])
-    p_end = torch.tensor([float(end[0]), float(end[1]), z])
-    p_back = p_end - cfg.back_off * torch.cat([d, torch.zeros(1)])
-    p_out = torch.tensor([float(p_back[0]), front, z])
-    enter = _line(pre, p_start, cfg.waypoint_spacing)
-    stroke = _line(p_start, p_end, cfg.waypoint_spacing)
-    leave = torch.cat(
-        [_line(p_end, p_back, cfg.waypoint_spacing), _line(p_back, p_out, cfg.waypoint_spacing)]
-    )
-    # Outside the shelf the tool first goes to a pose `via_height` above the pre-approach pose
-    # and descends from there: a straight joint line from a camera view down to the board's
-    # height can swing the gripper through the shelf's front edge.
-    via = pre + torch.tensor([0.0, 0.0, cfg.via_height])
-    descent = _line(via, pre, cfg.waypoint_spacing)
-    points = torch.cat([via[None], descent, enter, stroke, leave])
-    plan = PushPlan(False, "unreachable", start, end)
-
-    # Cheap test first: the gripper's corridor from the front to the start must be free.
-    across = torch.linspace(-cfg.tool_width / 2, cfg.tool_width / 2, 5)
-    corridor = enter[:, None, :] + torch.stack([across, torch.zeros(5), torch.zeros(5)], -1)
-    objects = world.without(*[n for n in world.names if n != "object"])
-    if len(objects.kind) and bool(
-        (objects.signed_distance(corridor.to(objects.pose.device)) < cfg.approach_margin).any()
-    ):
-        plan.reason = "approach_blocked:object"
-        return plan
-
-    kin = planner.kin[PUSH_TIP]
-    dev = kin.device
-    poses = torch.eye(4).repeat(len(points), 1, 1)
-    poses[:, :3, :3] = _TOOL_ROTATION
-    poses[:, :3, 3] = points
-    poses = poses.to(dev)
-    current = current.to(dev).float()
-    candidates, reason = planner.ik_candidates(current, poses[0], PUSH_TIP)
-    if len(candidates) == 0:
-        plan.reason = reason
-        return plan
-    q_via = candidates[0]
-    # Follow the tool path, each waypoint seeded by the previous solution (same IK branch).
-    q_in, q = [], q_via
-    for pose in poses[1:]:
-        sol = kin.ik(pose[None], q[None])
-        if not bool(sol.converged.all()):
-            return plan
-        q = planner.nearest_equivalent(sol.qpos[0], q, PUSH_TIP)[0]
-        q_in.append(q)
-    q_in = torch.stack(q_in)
-    if not bool(kin.within_limits(q_in).all()):
-        plan.reason = "joint_limits"
-        return plan
-    full = torch.cat([q_via[None], q_in])
-    if float((full[1:] - full[:-1]).abs().max()) > 0.25:
-        plan.reason = "discontinuous"
-        return plan
-    # full = via, descent (ending at the pre-approach pose), then the in-shelf waypoints.
-    n_out = len(descent)
-    transit = torch.cat([planner.dense_path(current, q_via), full[1 : n_out + 1]])
-    inside = full[n_out:]
-    hit, reason = planner.path_collision(transit, world)
-    if hit and home is not None:
-        # From some camera views the straight line clips the shelf: go through home.
-        home = home.to(dev).float()
-        transit = torch.cat(
-            [
-                planner.dense_path(current, home),
-                planner.dense_path(home, q_via),
-                full[1 : n_out + 1],
-            ]
+    current = current.to(planner.kin[PUSH_TIP].device).float()
+    first = None
+    for yaw in entry_headings(d, cfg):
+        plan = _plan_heading(
+            planner, current, start, end, yaw, roll, world, static, cfg, shelf, home
         )
-        hit, reason = planner.path_collision(transit, world)
-    if hit:
-        plan.reason = reason
-        return plan
-    # The tool height keeps the gripper body off the board by construction; the conservative
-    # spheres of its bottom face would touch it, so the board is left out inside the shelf.
-    n_enter = 1 + len(enter)
-    world, static = world.without("board"), static.without("board")
-    hit, reason = planner.path_collision(inside[:n_enter], world, margin=cfg.approach_margin)
-    if hit:
-        plan.reason = "approach_blocked:" + reason.split(":")[-1]
-        return plan
-    hit, reason = planner.path_collision(inside, static, margin=0.0)
-    if hit:
-        plan.reason = reason
-        return plan
-    return PushPlan(True, "ok", start, end, transit, inside, (n_enter - 1, n_enter + len(stroke)))
+        if plan.feasible:
+            return plan
+        first = first or plan
+    return first
 
 
 @dataclass
@@ -235,12 +471,12 @@ class PushResult:
     plan: PushPlan
     executed: bool
     displacement: torch.Tensor
-    """[objects] planar displacement of each object (m)."""
+    """[objects] planar displacement of each object (m): the entry's contacts included."""
     fell: list[int]
     """Objects (slot indices) that dropped below the board or left it."""
     tipped: list[int]
     """Objects whose up axis tilted more than 45 deg."""
-    swept: dict
+    swept: SweptVolume
 
     @property
     def feasible(self) -> bool:

@@ -389,8 +389,11 @@ class MEMShelfEnv(BaseEnv):
         return moves
 
     # ------------------------------------------------------------------ pushes
-    def plan_push(self, start, direction, length: float, env_index: int = 0) -> PushPlan:
-        """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length."""
+    def plan_push(
+        self, start, direction, length: float, env_index: int = 0, roll: int = 0
+    ) -> PushPlan:
+        """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length,
+        tool roll (0: fingers side by side, 90: stacked)."""
         return plan_push(
             self._planner,
             self.agent.robot.get_qpos()[env_index],
@@ -402,14 +405,19 @@ class MEMShelfEnv(BaseEnv):
             self.push_config,
             self.task_config.shelf,
             self.home_qpos()[0],
+            roll,
         )
 
-    def execute_push(self, start, direction, length, on_step=None) -> list[PushResult]:
-        """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float).
+    def execute_push(
+        self, start, direction, length, on_step=None, roll: int = 0
+    ) -> list[PushResult]:
+        """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float,
+        the same tool roll for all).
 
         Outside the shelf the arm moves kinematically along its collision-checked path; from
         the pre-approach pose on, the arm is driven by joint PD targets in the physics
-        simulation, so what it touches is pushed for real. Infeasible envs hold still.
+        simulation, so what it touches on the way in and during the stroke is pushed for real
+        (and counts in the displacement). Infeasible envs hold still.
         `on_step(k)` is called after every waypoint / control step (e.g. for video frames).
         """
         start = torch.as_tensor(start, dtype=torch.float32).reshape(-1, 2)
@@ -418,7 +426,7 @@ class MEMShelfEnv(BaseEnv):
         if start.shape[0] != self.num_envs or direction.shape[0] != self.num_envs:
             raise ValueError(f"start/direction: need one row per env ({self.num_envs})")
         plans = [
-            self.plan_push(start[i], direction[i], float(length[i]), i)
+            self.plan_push(start[i], direction[i], float(length[i]), i, roll)
             for i in range(self.num_envs)
         ]
         before = self._object_raw_poses().clone()

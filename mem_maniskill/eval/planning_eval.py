@@ -117,9 +117,16 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
 def hidden_cells(u, grid, cfg: VIGConfig | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
     sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    return hidden_cells_of(Primitives(**u.object_primitives()), u.task_config.shelf, grid, cfg)
+
+
+def hidden_cells_of(
+    prims: Primitives, shelf, grid, cfg: VIGConfig | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`hidden_cells` of the given object parts (e.g. a scene with one object taken out)."""
+    gt = ground_truth(prims, grid)
     cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4)
-    poses = look_at_pose(*fixed_views(u.task_config.shelf))
+    poses = look_at_pose(*fixed_views(shelf))
     vis = visibility(gt.occupancy.float(), poses, grid, cfg).amax(dim=0)
     seen = ((vis > 0.5) & gt.occupancy).any(dim=-1)
     return gt.semantics, (gt.semantics > 0) & ~seen

@@ -12,7 +12,8 @@ after each (the views in between do not move objects).
 from __future__ import annotations
 
 import json
-import math
+import multiprocessing as mp
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,12 +23,19 @@ import torch
 from tqdm import tqdm
 
 from mem_maniskill.cnabu.generate import start_behind
+from mem_maniskill.envs.pushing import ROLLS, fan_direction
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
-from mem_maniskill.eval.planning_eval import hidden_cells, hidden_fraction, hidden_share
+from mem_maniskill.eval.planning_eval import (
+    hidden_cells,
+    hidden_cells_of,
+    hidden_fraction,
+    hidden_share,
+)
 from mem_maniskill.eval.visualize import reveal_figure
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives
 from mem_maniskill.planning.pushes import Push
 
 
@@ -39,10 +47,26 @@ class EvalRevealConfig:
     """Scenes, 'A-B' inclusive or 'A,B,C' (default: the occlusion-heavy half of 200000-15)."""
     objects: int = 6
     """Front-most objects (smallest y) pushed."""
-    directions_deg: tuple[float, ...] = (0.0, 30.0, 60.0, 90.0, 120.0, 150.0, 180.0)
-    """Push directions in the board plane (0 = +x, 90 = +y, into the shelf)."""
+    directions_deg: tuple[float, ...] = (
+        60.0,
+        90.0,
+        120.0,
+        150.0,
+        180.0,
+        210.0,
+        240.0,
+        270.0,
+        300.0,
+    )
+    """Push directions, the paper's fan convention (0 = toward the robot (-y), 90 = +x,
+    180 = +y into the shelf, 270 = -x): 60 and 300 are backward-oblique, 90 and 270 sideways."""
     lengths: tuple[float, ...] = (0.08, 0.16)
     """Push lengths (m), within the push limits 0.05-0.25."""
+    rolls: tuple[int, ...] = (0,)
+    """Tool rolls tried per candidate (0: fingers side by side, 90: stacked)."""
+    workers: int = 1
+    """Processes executing a scene's candidates, each from the same restored pre-push state
+    (results identical to the serial run)."""
     replay: Path | None = None
     """An eval-planning method folder (OUT/<method>): replay its episodes' pushes instead."""
     task: Path | None = None
@@ -62,73 +86,155 @@ class EvalRevealConfig:
         bad = [v for v in self.lengths if not (0.05 <= v <= 0.25)]
         if bad:
             raise ValueError(f"lengths={list(self.lengths)}: allowed 0.05..0.25 m, got {bad}")
+        bad = [v for v in self.rolls if v not in ROLLS]
+        if not self.rolls or bad:
+            raise ValueError(f"rolls={list(self.rolls)}: allowed values {ROLLS}")
+        if self.workers < 1:
+            raise ValueError(f"workers={self.workers}: must be >= 1")
         if self.replay is not None and not self.replay.is_dir():
             raise FileNotFoundError(f"replay={self.replay}: not an eval-planning method folder")
+
+    def identity(self) -> dict:
+        """The settings results depend on (not `workers`): a resumed run must match them."""
+        return {
+            "objects": self.objects,
+            "directions_deg": list(self.directions_deg),
+            "lengths": list(self.lengths),
+            "rolls": list(self.rolls),
+            "task": str(self.task) if self.task else None,
+        }
+
+
+def _front_objects(u, count: int) -> list[int]:
+    objects = u.scene_objects()
+    return [int(i) for i in np.argsort([o["position"][1] for o in objects])[:count]]
 
 
 def _fan(u, cfg: EvalRevealConfig) -> list[dict]:
     """Push candidates against the front-most objects, each starting behind its object
     (`start_behind`, as the training pushes do)."""
     objects = u.scene_objects()
-    order = np.argsort([o["position"][1] for o in objects])[: cfg.objects]
     out = []
-    for i in order:
-        o = objects[int(i)]
+    for i in _front_objects(u, cfg.objects):
         for deg in cfg.directions_deg:
-            d = np.array([math.cos(math.radians(deg)), math.sin(math.radians(deg))])
-            start = start_behind(o, d)
+            d = fan_direction(deg)
+            start = start_behind(objects[i], d)
             for length in cfg.lengths:
-                out.append(
-                    {
-                        "object": int(i),
-                        "deg": float(deg),
-                        "length": float(length),
-                        "start": start.tolist(),
-                        "direction": d.tolist(),
-                    }
-                )
+                for roll in cfg.rolls:
+                    out.append(
+                        {
+                            "object": i,
+                            "deg": float(deg),
+                            "length": float(length),
+                            "roll": int(roll),
+                            "start": start.tolist(),
+                            "direction": d.tolist(),
+                        }
+                    )
     return out
 
 
 def _execute(u, push: dict) -> dict:
     res = u.execute_push(
-        torch.tensor(push["start"]), torch.tensor(push["direction"]), push["length"]
+        torch.tensor(push["start"]),
+        torch.tensor(push["direction"]),
+        push["length"],
+        roll=push.get("roll", 0),
     )[0]
     return {
         "executed": bool(res.executed),
+        "reason": res.reason,
         "fell": bool(res.fell or res.tipped),
         "moved_m": round(float(res.displacement.sum()), 4),
     }
 
 
-def _fan_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict:
+def _restore(env, seed: int, state: dict) -> None:
+    """The pre-push state from a freshly built scene (so that no candidate's physics depends
+    on what ran before it in this process)."""
+    env.reset(seed=seed)
+    env.unwrapped.set_state_dict(state)
+
+
+def _try_candidates(env, seed: int, state: dict, cands: list[tuple[int, dict]], grid, before):
+    """(index, row) per candidate, each executed from `state`; infeasible ones have
+    `executed` False and the planner's reason (invalid input: 'invalid: <message>')."""
+    u = env.unwrapped
+    out = []
+    for k, c in cands:
+        _restore(env, seed, state)
+        head = {key: c[key] for key in ("object", "deg", "length", "roll")}
+        try:
+            ev = _execute(u, c)
+        except ValueError as e:
+            out.append((k, head | {"executed": False, "reason": f"invalid: {e}"}))
+            continue
+        if ev["executed"]:
+            h = hidden_fraction(u, grid)
+            ev |= {"hidden": round(h, 4), "delta": round(h - before, 4)}
+        out.append((k, head | ev))
+    return out
+
+
+_WORKER_ENV = None
+
+
+def _worker_init(task: Path | None) -> None:
+    global _WORKER_ENV
+    torch.set_num_threads(1)
+    _WORKER_ENV = make_shelf_env(obs_mode="none", task_config=task)
+
+
+def _worker_job(job: tuple) -> list[tuple[int, dict]]:
+    seed, state, cands, grid, before = job
+    return _try_candidates(_WORKER_ENV, seed, state, cands, grid, before)
+
+
+def _run_candidates(env, pool, seed, state, cands, grid, before, workers) -> list[dict]:
+    """Every candidate's row, in candidate order; split over the pool's workers."""
+    indexed = list(enumerate(cands))
+    if pool is None:
+        done = _try_candidates(env, seed, state, indexed, grid, before)
+    else:
+        jobs = [(seed, state, indexed[w::workers], grid, before) for w in range(workers)]
+        done = [r for part in pool.map(_worker_job, jobs) for r in part]
+    return [row for _, row in sorted(done, key=lambda t: t[0])]
+
+
+def removal_bound(u, grid, objects: list[int]) -> tuple[float, int]:
+    """(lowest hidden share with one of `objects` taken out entirely, that object): what the
+    best single push could reach at most, measured like `hidden_fraction`."""
+    prims = u.object_primitives()
+    best = (float("inf"), -1)
+    for i in objects:
+        keep = prims["instance"] != i + 1
+        taken = Primitives(**{k: v[keep] for k, v in prims.items()})
+        best = min(best, (hidden_share(*hidden_cells_of(taken, u.task_config.shelf, grid)), i))
+    return best
+
+
+def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict:
     u = env.unwrapped
     before = hidden_fraction(u, grid)
-    rows = []
+    removed, obj = removal_bound(u, grid, _front_objects(u, cfg.objects))
+    state = u.get_state_dict()
     cands = _fan(u, cfg)
-    for c in cands:
-        try:
-            feasible = u.plan_push(c["start"], c["direction"], c["length"]).feasible
-        except ValueError:
-            feasible = False
-        if not feasible:
-            continue
-        ev = _execute(u, c)
-        h = hidden_fraction(u, grid)
-        rows.append(
-            {k: c[k] for k in ("object", "deg", "length")}
-            | ev
-            | {"hidden": round(h, 4), "delta": round(h - before, 4)}
-        )
-        env.reset(seed=seed)  # every candidate starts from the same scene
-    deltas = [r["delta"] for r in rows]
+    t0 = time.perf_counter()
+    rows = _run_candidates(env, pool, seed, state, cands, grid, before, cfg.workers)
+    seconds = time.perf_counter() - t0
+    _restore(env, seed, state)
+    ok = [r for r in rows if r["executed"]]
+    deltas = [r["delta"] for r in ok]
     return {
         "hidden_before": round(before, 4),
+        "removal_bound": round(removed - before, 4),
+        "removal_object": obj,
         "candidates": len(cands),
-        "feasible": len(rows),
-        "best": min(rows, key=lambda r: r["delta"]) if rows else None,
-        "mean_delta": round(float(np.mean(deltas)), 4) if rows else None,
-        "falls": sum(r["fell"] for r in rows),
+        "feasible": len(ok),
+        "best": min(ok, key=lambda r: r["delta"]) if ok else None,
+        "mean_delta": round(float(np.mean(deltas)), 4) if ok else None,
+        "falls": sum(r["fell"] for r in ok),
+        "candidates_per_s": round(len(cands) / seconds, 4),
         "pushes": rows,
     }
 
@@ -166,19 +272,35 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
     mode = "replay" if cfg.replay is not None else "fan"
     if done and previous.get("mode") != mode:
         raise ValueError(f"out={path}: holds results of another mode; use a new --out")
+    settings = cfg.identity() if mode == "fan" else None
+    if done and mode == "fan" and previous.get("settings") != settings:
+        raise ValueError(
+            f"out={path}: holds results made with other settings {previous.get('settings')}; "
+            "use a new --out"
+        )
     path.parent.mkdir(parents=True, exist_ok=True)
     env = make_shelf_env(obs_mode="none", task_config=cfg.task)
+    pool = None
+    if mode == "fan" and cfg.workers > 1:
+        ctx = mp.get_context("forkserver")
+        pool = ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg.task,))
     try:
         for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
             env.reset(seed=seed)
             grid = GridSpec.preset("coarse", env.unwrapped.task_config.shelf.interior_min)
-            scene = (_replay_scene if mode == "replay" else _fan_scene)(env, seed, grid, cfg)
+            if mode == "replay":
+                scene = _replay_scene(env, seed, grid, cfg)
+            else:
+                scene = _fan_scene(env, pool, seed, grid, cfg)
             if scene is not None:
                 done[str(seed)] = scene
-            write_json_atomic(path, {"mode": mode, "scenes": done})
+            write_json_atomic(path, {"mode": mode, "settings": settings, "scenes": done})
     finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
         env.close()
-    result = {"mode": mode, "scenes": done, **_means(done, mode)}
+    result = {"mode": mode, "settings": settings, "scenes": done, **_means(done, mode)}
     write_json_atomic(path, result)
     return result
 
@@ -197,20 +319,31 @@ def _means(scenes: dict, mode: str) -> dict:
         }
     fed = [v for v in vals if v["best"] is not None]
     rows = [r for v in vals for r in v["pushes"]]
-    by_deg = {
-        str(d): {
-            "feasible": sum(r["deg"] == d for r in rows),
-            "mean_delta": round(float(np.mean([r["delta"] for r in rows if r["deg"] == d])), 4),
+    by_deg = {}
+    for d in sorted({r["deg"] for r in rows}):
+        tried = [r for r in rows if r["deg"] == d]
+        ok = [r["delta"] for r in tried if r["executed"]]
+        by_deg[str(d)] = {
+            "candidates": len(tried),
+            "feasible": len(ok),
+            "feasible_fraction": round(len(ok) / len(tried), 4),
+            "mean_delta": round(float(np.mean(ok)), 4) if ok else None,
+            "best_delta": round(float(min(ok)), 4) if ok else None,
         }
-        for d in sorted({r["deg"] for r in rows})
-    }
+
+    def mean(key: str, scenes: list) -> float | None:
+        return round(float(np.mean([v[key] for v in scenes])), 4) if scenes else None
+
     return {
         "by_direction": by_deg,
         "mean_best_delta": round(float(np.mean([v["best"]["delta"] for v in fed])), 4)
         if fed
         else None,
-        "mean_delta": round(float(np.mean([v["mean_delta"] for v in fed])), 4) if fed else None,
+        "mean_delta": mean("mean_delta", fed),
+        "mean_removal_bound": mean("removal_bound", vals),
         "feasible_fraction": round(
             sum(v["feasible"] for v in vals) / max(1, sum(v["candidates"] for v in vals)), 4
         ),
+        "falls": sum(v["falls"] for v in vals),
+        "candidates_per_s": mean("candidates_per_s", vals),
     }

@@ -22,6 +22,7 @@ import torch
 
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import SweptVolume, swept_cells
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
 
 
@@ -38,24 +39,26 @@ class RigidPushConfig:
 
 
 def rigid_push(
-    belief: Belief, swept: dict, grid: GridSpec, cfg: RigidPushConfig | None = None
+    belief: Belief, swept: SweptVolume, grid: GridSpec, cfg: RigidPushConfig | None = None
 ) -> Belief:
-    """Post-push belief (same batch size) for a push given as `PushResult.swept` (start, end,
-    width, z). Each batch element is predicted from its own instances."""
+    """Post-push belief (same batch size) for a push given as its `SweptVolume`. The band
+    the gripper's footprint covers across the stroke carries what lies ahead of its leading
+    edge; the swept region becomes free. Each batch element is predicted from its own
+    instances."""
     cfg = cfg or RigidPushConfig()
     if tuple(belief.alpha.shape[1:]) != grid.shape:
         raise ValueError(f"belief grid {tuple(belief.alpha.shape[1:])} != grid {grid.shape}")
-    a = np.asarray(swept["start"], dtype=np.float64)[:2]
-    b = np.asarray(swept["end"], dtype=np.float64)[:2]
-    length = float(np.linalg.norm(b - a))
+    a = np.asarray(swept.start, dtype=np.float64)
+    length = swept.length
     if not np.isfinite(length) or length < 1e-6:
-        raise ValueError(f"swept: start {a.tolist()} and end {b.tolist()} must differ")
-    d = (b - a) / length
+        raise ValueError(f"swept: start {swept.start} and end {swept.end} must differ")
+    d = swept.direction
+    lead, lo, hi = swept.profile()
     centres = grid.centers()[:, :, 0, :2].numpy().astype(np.float64) - a
-    s = centres @ d  # distance along the stroke
-    lateral = np.abs(centres @ np.array([-d[1], d[0]]))
-    footprint = lateral <= float(swept["width"]) / 2
-    path = footprint & (s >= 0) & (s <= length)
+    s = centres @ d - lead  # distance along the stroke ahead of the footprint's leading edge
+    lateral = centres @ np.array([-d[1], d[0]])
+    footprint = (lateral >= lo) & (lateral <= hi)
+    path = swept_cells(swept, grid).numpy()
     out = belief.clone()
     for i in range(belief.alpha.shape[0]):
         _push_one(belief, out, i, footprint, path, s, d, length, grid.voxel_size, cfg)

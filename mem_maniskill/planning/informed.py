@@ -8,8 +8,9 @@
    scored k1 w + k2 l + k3 p_occ + k4 n_occ (k = 2, 3, 4, 5); the occluder nearest the front in
    the best corridor is the push target. Instances are connected regions of one label.
 3. `pushing_sectors`: radial rays from the occluder's centroid out to n_c, grouped into 30 deg
-   sectors, scored by free length minus occupancy and occupancy uncertainty (walls and other
-   objects end a ray).
+   sectors within the fan of 60-300 deg around it (0 = toward the robot: sideways and
+   backward-oblique pushes included), scored by free length minus occupancy and occupancy
+   uncertainty (walls and other objects end a ray).
 4. `push_candidates`: n_p start points on the contour opposite the sector, directions
    interpolated across it, lengths that carry the object across without reaching what is beyond.
 
@@ -27,6 +28,7 @@ from typing import Literal
 import numpy as np
 from scipy import ndimage
 
+from mem_maniskill.envs.pushing import FAN_DEG
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
@@ -54,6 +56,8 @@ class InformedPushConfig:
     """Corridor score weights k1..k4 (width, length, occupancy x unknown, occluders)."""
     ray_step_deg: float = 5.0
     sector_deg: float = 30.0
+    fan_deg: tuple[float, float] = FAN_DEG
+    """Push directions allowed around the occluder (deg, 0 = toward the robot)."""
     sectors_tried: int = 3
     """Best non-overlapping pushing sectors tried per occluder, in score order."""
     n_p: int = 3
@@ -246,9 +250,13 @@ def pushing_sectors(
     free_a, occ_a, unc_a = np.array(free) / radius, np.array(occ), np.array(unc)
     width = max(1, int(round(cfg.sector_deg / cfg.ray_step_deg)))
     n = len(angles)
+    fan = (np.degrees(angles) + 90.0) % 360.0
+    in_fan = (fan >= cfg.fan_deg[0] - 1e-6) & (fan <= cfg.fan_deg[1] + 1e-6)
     scored = []
     for s in range(n):
         idx = (s + np.arange(width + 1)) % n
+        if not in_fan[idx].all():
+            continue
         score = free_a[idx].mean() - occ_a[idx].mean() - unc_a[idx].mean()
         scored.append((float(score), s, float(free_a[idx].mean() * cfg.corridor_radius)))
     scored.sort(key=lambda t: -t[0])

@@ -2,10 +2,11 @@
 baseline (Marques et al.).
 
 The random sampler draws start points on the frontier of confidently occupied cells (free
-cells next to them at the pusher's height) that the gripper can reach from the shelf front
-through cells the belief holds free, points each push at the nearest occupied cell with a
-little jitter, draws the length uniformly, and keeps the first candidates that the
-feasibility check (IK + collision, e.g. `MEMShelfEnv.plan_push`) accepts.
+cells next to them at the pusher's height), points each push at the nearest occupied cell
+with a little jitter, keeps directions within the paper's fan (`FAN_DEG`: none toward the
+robot), draws the length uniformly, and keeps the first candidates that the feasibility check
+(IK + collision against the shelf, e.g. `MEMShelfEnv.plan_push`) accepts. The way in is not
+required to be free: the gripper enters at an angle and what it brushes is physics.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from mem_maniskill.envs.pushing import FAN_DEG, fan_angle
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -45,8 +47,9 @@ class RandomPushConfig:
 
     occupied_threshold: float = 0.7
     """Cells whose occupancy in the tool's height band exceeds this are confidently occupied."""
-    band: tuple[float, float] = (0.0075, 0.0725)
-    """Height band above the board the pusher sweeps (m): the gripper body around the tool point."""
+    band: tuple[float, float] = (0.0275, 0.125)
+    """Height band above the board the pusher sweeps (m): the gripper body around the tool
+    point at the default tool height (`PushConfig.tool_height` + `body_z(0)`)."""
     clearance: float = 0.02
     """Start points keep half the tool width plus up to this much (m) from occupied cells."""
     jitter_deg: float = 15.0
@@ -54,7 +57,9 @@ class RandomPushConfig:
     max_length: float = 0.25
     max_tries: int = 60
     tool_width: float = 0.09
-    """Width of the gripper's way in from the shelf front (m)."""
+    """Width of the gripper body (m): start points keep half of it from occupied cells."""
+    fan_deg: tuple[float, float] = FAN_DEG
+    """Allowed push directions (deg, 0 = toward the robot, 180 = into the shelf)."""
 
 
 def occupied_cells(
@@ -67,18 +72,6 @@ def occupied_cells(
     return (p[..., band] > cfg.occupied_threshold).any(dim=-1)
 
 
-def reachable_cells(occupied: torch.Tensor, half_width: int) -> torch.Tensor:
-    """[X, Y] bool: cells the gripper reaches entering along +y from the front (y index 0)
-    without crossing an occupied cell within `half_width` cells to either side."""
-    wide = (
-        F.max_pool2d(occupied.float()[None, None], (2 * half_width + 1, 1), 1, (half_width, 0))[
-            0, 0
-        ]
-        > 0
-    )
-    return torch.cumsum(wide.int(), dim=1) == 0
-
-
 def _grow(mask: torch.Tensor, r: int) -> torch.Tensor:
     return F.max_pool2d(mask.float()[None, None], 2 * r + 1, 1, r)[0, 0] > 0 if r > 0 else mask
 
@@ -87,6 +80,12 @@ def frontier_cells(occupied: torch.Tensor, inner: int, outer: int) -> torch.Tens
     """[X, Y] bool: cells more than `inner` and at most `outer` cells (Chebyshev) from the
     nearest occupied cell: where the tool can stand just clear of an object."""
     return _grow(occupied, outer) & ~_grow(occupied, inner)
+
+
+def in_fan(direction: tuple[float, float], fan_deg: tuple[float, float]) -> bool:
+    """Whether a direction lies in the fan [a, b] (deg, `fan_angle` convention)."""
+    a = fan_angle(direction)
+    return fan_deg[0] - 1e-6 <= a <= fan_deg[1] + 1e-6
 
 
 class PushSampler(Protocol):
@@ -128,8 +127,7 @@ class RandomPushSampler:
         # Free rows in front of the shelf, so that front objects can be pushed from outside.
         pad = outer + 1
         occ = torch.cat([torch.zeros(occ.shape[0], pad, dtype=torch.bool), occ], dim=1)
-        reach = reachable_cells(occ, half)
-        starts = torch.nonzero(frontier_cells(occ, half, outer) & reach).numpy()
+        starts = torch.nonzero(frontier_cells(occ, half, outer)).numpy()
         targets = torch.nonzero(occ).numpy()
         if len(starts) == 0 or len(targets) == 0:
             return []
@@ -147,7 +145,7 @@ class RandomPushSampler:
                 (math.cos(angle), math.sin(angle)),
                 float(self.rng.uniform(cfg.min_length, cfg.max_length)),
             )
-            if feasible(push):
+            if in_fan(push.direction, cfg.fan_deg) and feasible(push):
                 out.append(push)
                 if len(out) == count:
                     break

@@ -17,7 +17,7 @@ import torch
 from mem_maniskill.cnabu.inference import PushPredictor
 from mem_maniskill.envs.config import ShelfGeometry, WristCamera
 from mem_maniskill.envs.motion import look_at_pose
-from mem_maniskill.envs.pushing import PushConfig, swept_volume
+from mem_maniskill.envs.pushing import PushConfig, entry_headings, swept_volume
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import Push
@@ -94,7 +94,8 @@ class ActionSelector:
             raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
         options = []
         for push in pushes:
-            swept = swept_volume(push.start, push.end, self.push_config, self.shelf)
+            yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
+            swept = swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf)
             predicted, _ = self.predictor.predict(belief, swept)
             gains = vig(predicted.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig)[0]
             best = int(gains.argmax())

@@ -8,6 +8,7 @@ from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import SweptVolume
 
 
 def test_perfect_evidence_gives_low_loss_and_wrong_evidence_high():
@@ -65,8 +66,7 @@ def test_push_model_keeps_unchanged_cells_and_outputs_probabilities():
 
     torch.manual_seed(0)
     grid = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
-    start, end = torch.tensor([0.0, 0.75]), torch.tensor([0.0, 0.9])
-    maps = push_maps(start, end, 0.09, (0.0075, 0.0725), grid)
+    maps = push_maps(SweptVolume.band((0.0, 0.75), (0.0, 0.9), 0.09, (0.0075, 0.0725)), grid)
     assert maps.shape == (5, 80, 40)
     swept = maps[0] > 0
     assert swept[40, 10] and not swept[10, 10]  # x = 0.005, y = 0.805 is on the stroke
@@ -98,7 +98,7 @@ def test_rigid_base_push_model_starts_as_the_rigid_prediction():
 
     torch.manual_seed(0)
     grid = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
-    maps = push_maps(torch.tensor([0.0, 0.75]), torch.tensor([0.0, 0.9]), 0.09, (0.0, 0.07), grid)
+    maps = push_maps(SweptVolume.band((0.0, 0.75), (0.0, 0.9), 0.09, (0.0, 0.07)), grid)
     belief, rigid = (
         Belief(
             1 + 5 * torch.rand(1, 80, 40, 26),

@@ -18,6 +18,7 @@ from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.mapping.swept import SweptVolume
 from mem_maniskill.planning.views import view_sequence
 
 
@@ -46,7 +47,7 @@ def test_rigid_base_push_weights_carry_a_box_with_the_tool():
     b.alpha[0, 40:46, 5:10, :8], b.beta[0, 40:46, 5:10, :8] = 50.0, 1.0
     b.lam[0, :, 40:46, 5:10] = 1.0
     b.lam[0, 3, 40:46, 5:10] = 200.0
-    swept = {"start": [0.03, 0.72], "end": [0.03, 0.82], "width": 0.09, "z": [0.0075, 0.0725]}
+    swept = SweptVolume.band((0.03, 0.72), (0.03, 0.82), 0.09, (0.0075, 0.0725))
     pred, p_changed = push.predict(b, swept)
     ys = torch.nonzero(pred.semantic_map()[0] == 3)[:, 1].float()
     assert ys.numel() > 15 and 5 <= float(ys.mean()) - 7.0 <= 8  # moved ~6.5 cm deeper

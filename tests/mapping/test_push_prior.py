@@ -1,11 +1,14 @@
 """Rigid push prediction on hand-made beliefs: what is in the tool's path moves with it."""
 
+import math
+
 import pytest
 import torch
 
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.push_prior import rigid_push
+from mem_maniskill.mapping.swept import SweptVolume
 
 GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))  # 1 cm cells, x -0.4..0.4, y 0.7..1.1
 
@@ -29,8 +32,8 @@ def _scene() -> Belief:
     return b
 
 
-def _push(y0: float, y1: float, x: float = 0.03) -> dict:
-    return {"start": [x, y0], "end": [x, y1], "width": 0.09, "z": [0.0075, 0.0725]}
+def _push(y0: float, y1: float, x: float = 0.03) -> SweptVolume:
+    return SweptVolume.band((x, y0), (x, y1), 0.09, (0.0075, 0.0725))
 
 
 def test_box_in_the_path_moves_by_the_stroke_beyond_contact_and_its_neighbour_stays():
@@ -79,3 +82,21 @@ def test_batch_elements_are_predicted_independently_and_bad_input_is_an_error():
         rigid_push(b, _push(0.8, 0.8), GRID)
     with pytest.raises(ValueError, match="belief grid"):
         rigid_push(b, _push(0.72, 0.82), GridSpec((0.0, 0.0, 0.0), 0.01, (40, 40, 26)))
+
+
+def test_yawed_gripper_pushing_sideways_carries_the_box_it_sweeps():
+    from mem_maniskill.envs.config import ShelfGeometry
+    from mem_maniskill.envs.pushing import PushConfig, swept_volume
+
+    SHELF = ShelfGeometry()  # noqa: N806
+    b = _scene()
+    # The gripper points 60 deg into the shelf and strokes 10 cm along +x toward the box
+    # (x 0.0..0.06); its footprint's leading corner is 4.4 cm right of the tool point, so
+    # it meets the box's left face after 4.6 cm and carries it about 5 cm.
+    sv = swept_volume((-0.09, 0.77), (0.01, 0.77), math.radians(60), 0, PushConfig(), SHELF)
+    lead, lo, hi = sv.profile()
+    assert 0.04 < lead < 0.06 and hi - lo > 0.15  # the body's side leads, wide band
+    out = rigid_push(b, sv, GRID)
+    before = torch.nonzero(b.semantic_map()[0] == 3)[:, 0].float().mean()
+    after = torch.nonzero(out.semantic_map()[0] == 3)[:, 0].float().mean()
+    assert 4 <= float(after - before) <= 6  # cells of 1 cm along +x

@@ -95,6 +95,10 @@ def test_sectors_avoid_the_wall_and_other_objects():
     mid = (best.angles[0] + best.angles[1]) / 2
     assert math.cos(mid) < 0  # to the free left, not into the neighbour on the right
     assert best.score > sectors[-1].score
+    # Every sector lies in the paper's fan: 60-300 deg around the box, 0 = toward the robot.
+    for sec in sectors:
+        for ang in sec.angles:
+            assert 60 - 1e-6 <= (math.degrees(ang) + 90) % 360 <= 300 + 1e-6
 
 
 def test_certain_map_gives_no_targets_and_bad_config_raises():

@@ -10,8 +10,8 @@ from mem_maniskill.planning.pushes import (
     Push,
     RandomPushSampler,
     frontier_cells,
+    in_fan,
     occupied_cells,
-    reachable_cells,
 )
 
 GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
@@ -32,9 +32,6 @@ def test_frontier_surrounds_the_occupied_cells():
     assert int(occ.sum()) == 60
     ring = frontier_cells(occ, 4, 6)
     assert not (ring & occ).any() and ring[34, 17] and not ring[37, 17] and not ring[30, 17]
-    reach = reachable_cells(occ, 4)
-    assert reach[45, 14] and not reach[45, 25]  # in front of the box yes, behind it no
-    assert reach[10, 39]  # far to the side, all the way back
 
 
 def test_pushes_start_near_the_box_and_point_at_it():
@@ -52,6 +49,16 @@ def test_pushes_start_near_the_box_and_point_at_it():
         assert 0.04 < max(dx, dy) < 0.08
     again = RandomPushSampler(GRID, seed=1).sample(b, 8)
     assert again == pushes
+
+
+def test_pushes_fan_around_the_box_but_never_toward_the_robot():
+    pushes = RandomPushSampler(GRID, seed=2).sample(_belief_with_box(), 40)
+    assert len(pushes) >= 20
+    assert all(in_fan(p.direction, (60.0, 300.0)) for p in pushes)
+    assert all(p.direction[1] > -0.5 + 1e-6 for p in pushes)  # within 60 deg of -y: never
+    # Sideways pushes from both sides (the way in is no longer required to be free).
+    assert any(p.direction[0] > 0.7 for p in pushes) and any(p.direction[0] < -0.7 for p in pushes)
+    assert in_fan((1.0, 0.0), (60.0, 300.0)) and not in_fan((0.0, -1.0), (60.0, 300.0))
 
 
 def test_feasibility_filter_and_empty_belief():
