@@ -181,7 +181,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> None:
             )
             print(
                 f"{seed}: hidden {r['hidden_before']:.4f}, {r['feasible']}/{r['candidates']} "
-                f"feasible, {tail}"
+                f"feasible, {tail}, removal bound {r['removal_bound']:+.4f}"
             )
     print(json.dumps({k: v for k, v in result.items() if k != "scenes"}))
 

@@ -350,15 +350,19 @@ def _plan_heading(
 
 
 def _branches(candidates: torch.Tensor, count: int) -> list[torch.Tensor]:
-    """Up to `count` IK solutions that differ in some joint by more than 0.3 rad (distinct
-    branches: elbow, wrist), nearest first."""
+    """Up to `count` IK solutions that differ in some joint by more than 0.3 rad modulo a
+    turn (distinct branches: elbow, wrist), nearest first."""
     out: list[torch.Tensor] = []
     for q in candidates:
-        if all(float((q - o).abs().max()) > 0.3 for o in out):
+        if all(float(_turn(q - o).abs().max()) > 0.3 for o in out):
             out.append(q)
             if len(out) == count:
                 break
     return out
+
+
+def _turn(dq: torch.Tensor) -> torch.Tensor:
+    return torch.remainder(dq + math.pi, 2 * math.pi) - math.pi
 
 
 def _follow_branch(

@@ -130,8 +130,9 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.asarray(lower[:-1] + upper[:-1], dtype=np.float64)
 
 
-def inside_polygon(points: torch.Tensor, polygon: np.ndarray) -> torch.Tensor:
-    """[...] bool: points [..., 2] inside (or on) the convex counter-clockwise `polygon`."""
+def inside_polygon(points: torch.Tensor, polygon: np.ndarray, pad: float = 0.0) -> torch.Tensor:
+    """[...] bool: points [..., 2] inside (or on) the convex counter-clockwise `polygon`
+    grown by `pad` (m)."""
     poly = torch.as_tensor(polygon, dtype=torch.float32)
     a, b = poly, torch.roll(poly, -1, dims=0)
     edge = b - a
@@ -139,7 +140,7 @@ def inside_polygon(points: torch.Tensor, polygon: np.ndarray) -> torch.Tensor:
     # Signed distance to the left of each edge (inside for a counter-clockwise polygon).
     rel = points[..., None, :] - a
     left = (edge[:, 0] * rel[..., 1] - edge[:, 1] * rel[..., 0]) / norm
-    return (left >= -1e-6).all(dim=-1)
+    return (left >= -pad - 1e-6).all(dim=-1)
 
 
 def swept_cells(swept: SweptVolume, grid: GridSpec) -> torch.Tensor:

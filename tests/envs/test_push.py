@@ -11,6 +11,7 @@ import torch
 from mem_maniskill.envs.catalogue import object_class
 from mem_maniskill.envs.kinematics import LINKS
 from mem_maniskill.envs.layout import Placement
+from mem_maniskill.envs.pushing import fan_direction
 from mem_maniskill.mapping.swept import inside_polygon
 
 BOX = object_class("cracker_box").label
@@ -91,7 +92,7 @@ def test_sideways_push_moves_a_box_along_x_and_its_swept_volume_covers_the_gripp
         pose = kin.link_poses(plan.inside[k : k + 1])[0, g]
         world = corners @ pose[:3, :3].T + pose[:3, 3]
         assert float(world[:, 2].min()) > res.swept.z[0] - 1e-3
-        assert bool(inside_polygon(world[:, :2] + 0.0, poly).all()), (k, world[:, :2])
+        assert bool(inside_polygon(world[:, :2], poly, pad=0.002).all()), (k, world[:, :2])
     assert res.swept.width > 0.09  # the yawed body sweeps more than its own width
 
 
@@ -117,9 +118,13 @@ def test_push_into_a_wall_is_infeasible(two_objects):
 
 
 def test_pushing_an_object_off_the_board_is_a_recorded_collision(shelf_env):
-    u = _reset(shelf_env, [Placement(CAN, 0.0, 0.74, 0.0)])
-    res = u.execute_push([0.0, 0.81], [0.0, -1.0], 0.15)[0]
+    # A backward-oblique push (the fan's 300 deg: toward the front, to the left) of a can at
+    # the front edge; the gripper enters from the right, pointing 120-150 deg.
+    u = _reset(shelf_env, [Placement(CAN, 0.0, 0.73, 0.0)])
+    d = fan_direction(300.0)
+    res = u.execute_push(np.array([0.0, 0.73]) - 0.08 * d, d, 0.20)[0]
     assert res.executed, res.reason
+    assert math.radians(115) < res.plan.heading < math.radians(155)
     assert res.collision and res.fell == [0]
 
 

@@ -12,22 +12,26 @@ from mem_maniskill.eval.reveal_eval import EvalRevealConfig, _fan, eval_reveal
 
 def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsys):
     out = tmp_path / "fan.json"
-    args = ["--seeds", "200001", "--objects", "3", "--directions-deg", "90", "--lengths", "0.08"]
+    args = ["--seeds", "200001", "--objects", "3", "--directions-deg", "180", "--lengths", "0.08"]
     main(["eval-reveal", *args, "--out", str(out)])
     assert "200001: hidden" in capsys.readouterr().out
     scene = json.loads(out.read_text())["scenes"]["200001"]
     assert scene["candidates"] == 3 and 1 <= scene["feasible"] <= 3
     before = scene["hidden_before"]
     assert 0.1 < before < 0.5  # an occlusion-heavy test scene
-    for p in scene["pushes"]:
+    executed = [p for p in scene["pushes"] if p["executed"]]
+    assert len(executed) == scene["feasible"] and len(scene["pushes"]) == 3
+    for p in executed:
         assert p["delta"] == pytest.approx(p["hidden"] - before, abs=1e-4)
-        assert p["executed"] and p["moved_m"] > 0.01  # the object was pushed
+        assert p["moved_m"] > 0.01  # the object was pushed
     best = scene["best"]
-    assert best["delta"] == min(p["delta"] for p in scene["pushes"])
+    assert best["delta"] == min(p["delta"] for p in executed)
+    # The ceiling: taking the best of the front objects out entirely.
+    assert -0.3 < scene["removal_bound"] < 0 and scene["removal_object"] in range(40)
     # Resume: the scene is not pushed again.
     again = eval_reveal(
         EvalRevealConfig(
-            seeds="200001", objects=3, directions_deg=(90.0,), lengths=(0.08,), out=out
+            seeds="200001", objects=3, directions_deg=(180.0,), lengths=(0.08,), out=out
         )
     )
     assert again["scenes"]["200001"] == scene
@@ -38,7 +42,7 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
 
     env = make_shelf_env(obs_mode="none")
     env.reset(seed=200001)
-    cfg = EvalRevealConfig(objects=3, directions_deg=(90.0,), lengths=(0.08,))
+    cfg = EvalRevealConfig(objects=3, directions_deg=(180.0,), lengths=(0.08,))
     push = next(c for c in _fan(env.unwrapped, cfg) if c["object"] == best["object"])
     env.close()
     step = {
@@ -61,11 +65,29 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     assert png.shape[0] == 240 and png.shape[1] > 1.8 * 240 and png.shape[2] in (3, 4)
 
 
+def test_two_workers_give_the_serial_results_on_a_tiny_fan(tmp_path):
+    # Sideways, into the shelf and backward-oblique, from the same restored pre-push state.
+    cfg = dict(seeds="200001", objects=1, directions_deg=(90.0, 180.0, 300.0), lengths=(0.08,))
+    serial = eval_reveal(EvalRevealConfig(**cfg, out=tmp_path / "serial.json"))
+    parallel = eval_reveal(EvalRevealConfig(**cfg, workers=2, out=tmp_path / "parallel.json"))
+    a, b = serial["scenes"]["200001"], parallel["scenes"]["200001"]
+    assert a["pushes"] == b["pushes"] and len(a["pushes"]) == 3
+    assert a["feasible"] >= 2 and a["removal_bound"] == b["removal_bound"]
+    assert set(serial["by_direction"]) == {"90.0", "180.0", "300.0"}
+    # Other settings do not mix into the same file.
+    with pytest.raises(ValueError, match="other settings"):
+        eval_reveal(EvalRevealConfig(**(cfg | {"lengths": (0.16,)}), out=tmp_path / "serial.json"))
+
+
 def test_bad_config_names_the_field(tmp_path):
     with pytest.raises(ValueError, match=r"lengths=\[0.3\]: allowed 0.05..0.25"):
         EvalRevealConfig(lengths=(0.3,)).validate()
     with pytest.raises(ValueError, match="objects=0"):
         EvalRevealConfig(objects=0).validate()
+    with pytest.raises(ValueError, match="workers=0"):
+        EvalRevealConfig(workers=0).validate()
+    with pytest.raises(ValueError, match="rolls="):
+        EvalRevealConfig(rolls=(45,)).validate()
     with pytest.raises(FileNotFoundError, match="replay="):
         EvalRevealConfig(replay=tmp_path / "missing").validate()
     (tmp_path / "r.json").write_text(json.dumps({"mode": "replay", "scenes": {"1": {}}}))
