@@ -29,7 +29,7 @@ from mem_maniskill.cnabu.data import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
-from mem_maniskill.envs.pushing import FAN_DEG, fan_direction
+from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
@@ -81,6 +81,8 @@ class GenerateConfig:
         d = asdict(self)
         for k in ("out", "workers", "scenes"):
             d.pop(k)
+        if self.pushes:
+            d["push_mechanics"] = PUSH_MECHANICS
         return d
 
 

@@ -35,6 +35,10 @@ from mem_maniskill.envs.motion import MotionPlanner
 from mem_maniskill.envs.ur5 import PUSH_TIP
 from mem_maniskill.mapping.swept import SweptVolume
 
+PUSH_MECHANICS = 2
+"""Version of the push mechanics (2: angled entries, contact is physics, 6 cm tool height);
+datasets of pushes record it so that pushes of different mechanics are never mixed."""
+
 FAN_DEG = (60.0, 300.0)
 """The paper's push directions around a target (deg, 0 = toward the robot (-y), 90 = +x,
 180 = +y into the shelf): everything but the 120 deg that would push toward the robot."""
@@ -264,7 +268,7 @@ def _tool_path(
     front = shelf.front_y - cfg.approach_offset
 
     def outside(p: torch.Tensor) -> torch.Tensor:  # back along the axis to y = front
-        return p - axis * (float(p[1]) - front) / float(axis[1])
+        return p - axis * max(0.0, float(p[1]) - front) / float(axis[1])
 
     d = (end - start) / (end - start).norm()
     back = end - cfg.back_off * d
@@ -329,6 +333,10 @@ def _plan_heading(
     poses[:, :3, :3] = tool_rotation(yaw, roll)
     poses[:, :3, 3] = path.points
     poses = poses.to(dev)
+    wall = _body_outside(path.points[1 + path.n_descent :], yaw, roll, cfg, shelf)
+    if wall is not None:  # the gripper itself would cut the wall: no need for IK
+        plan.reason = "collision:" + wall
+        return plan
     candidates, reason = planner.ik_candidates(current, poses[0], PUSH_TIP)
     if len(candidates) == 0:
         plan.reason = reason
@@ -347,6 +355,25 @@ def _plan_heading(
         reasons.append(reason)
     plan.reason = reasons[0]
     return plan
+
+
+def _body_outside(
+    points: torch.Tensor, yaw: float, roll: int, cfg: PushConfig, shelf: ShelfGeometry
+) -> str | None:
+    """The wall the gripper body's footprint crosses at some in-shelf tool point [T, 3]
+    (left_wall, right_wall, back_wall), else None. Exact box geometry, so it refuses only
+    what the (more conservative) sphere check refuses too."""
+    corners = torch.tensor(swept_volume((0.0, 0.0), (0.0, 0.0), yaw, roll, cfg, shelf).footprint)
+    c = points[:, None, :2] + corners[None].float()
+    inside = c[..., 1] > shelf.front_y
+    for name, bad in (
+        ("left_wall", c[..., 0] < -shelf.width / 2),
+        ("right_wall", c[..., 0] > shelf.width / 2),
+        ("back_wall", c[..., 1] > shelf.front_y + shelf.depth),
+    ):
+        if bool((bad & inside).any()):
+            return name
+    return None
 
 
 def _branches(candidates: torch.Tensor, count: int) -> list[torch.Tensor]:

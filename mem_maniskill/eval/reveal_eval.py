@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from mem_maniskill.cnabu.generate import start_behind
-from mem_maniskill.envs.pushing import ROLLS, fan_direction
+from mem_maniskill.envs.pushing import ROLLS, PushResult, fan_direction, validate_push
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.planning_eval import (
@@ -67,6 +67,9 @@ class EvalRevealConfig:
     workers: int = 1
     """Processes executing a scene's candidates, each from the same restored pre-push state
     (results identical to the serial run)."""
+    subscenes: int = 1
+    """K > 1 (CUDA only): execute the candidates K at a time in K GPU sub-scenes cloned from
+    the pre-push state, in one physics step loop."""
     replay: Path | None = None
     """An eval-planning method folder (OUT/<method>): replay its episodes' pushes instead."""
     task: Path | None = None
@@ -91,6 +94,12 @@ class EvalRevealConfig:
             raise ValueError(f"rolls={list(self.rolls)}: allowed values {ROLLS}")
         if self.workers < 1:
             raise ValueError(f"workers={self.workers}: must be >= 1")
+        if self.subscenes < 1 or (self.subscenes > 1 and self.workers > 1):
+            raise ValueError(f"subscenes={self.subscenes}: must be >= 1, and 1 with workers > 1")
+        if self.subscenes > 1 and self.replay is not None:
+            raise ValueError(f"subscenes={self.subscenes}: the replay runs in one scene")
+        if self.subscenes > 1 and not torch.cuda.is_available():
+            raise ValueError(f"subscenes={self.subscenes}: GPU sub-scenes need CUDA")
         if self.replay is not None and not self.replay.is_dir():
             raise FileNotFoundError(f"replay={self.replay}: not an eval-planning method folder")
 
@@ -134,13 +143,7 @@ def _fan(u, cfg: EvalRevealConfig) -> list[dict]:
     return out
 
 
-def _execute(u, push: dict) -> dict:
-    res = u.execute_push(
-        torch.tensor(push["start"]),
-        torch.tensor(push["direction"]),
-        push["length"],
-        roll=push.get("roll", 0),
-    )[0]
+def _row(res: PushResult) -> dict:
     return {
         "executed": bool(res.executed),
         "reason": res.reason,
@@ -149,10 +152,26 @@ def _execute(u, push: dict) -> dict:
     }
 
 
+def _execute(u, push: dict) -> dict:
+    res = u.execute_push(
+        torch.tensor(push["start"]),
+        torch.tensor(push["direction"]),
+        push["length"],
+        roll=push.get("roll", 0),
+    )[0]
+    return _row(res)
+
+
+def _reset(env, seed: int) -> None:
+    """Reset to a scene: every sub-scene of a batched env gets the same one."""
+    n = env.unwrapped.num_envs
+    env.reset(seed=[seed] * n if n > 1 else seed)
+
+
 def _restore(env, seed: int, state: dict) -> None:
     """The pre-push state from a freshly built scene (so that no candidate's physics depends
     on what ran before it in this process)."""
-    env.reset(seed=seed)
+    _reset(env, seed)
     env.unwrapped.set_state_dict(state)
 
 
@@ -163,7 +182,7 @@ def _try_candidates(env, seed: int, state: dict, cands: list[tuple[int, dict]], 
     out = []
     for k, c in cands:
         _restore(env, seed, state)
-        head = {key: c[key] for key in ("object", "deg", "length", "roll")}
+        head = _head(c)
         try:
             ev = _execute(u, c)
         except ValueError as e:
@@ -174,6 +193,10 @@ def _try_candidates(env, seed: int, state: dict, cands: list[tuple[int, dict]], 
             ev |= {"hidden": round(h, 4), "delta": round(h - before, 4)}
         out.append((k, head | ev))
     return out
+
+
+def _head(c: dict) -> dict:
+    return {key: c[key] for key in ("object", "deg", "length", "roll")}
 
 
 _WORKER_ENV = None
@@ -201,6 +224,43 @@ def _run_candidates(env, pool, seed, state, cands, grid, before, workers) -> lis
     return [row for _, row in sorted(done, key=lambda t: t[0])]
 
 
+def _run_subscenes(env, seed, state, cands, grid, before) -> list[dict]:
+    """CUDA: the candidates K at a time, one per sub-scene of a K-env GPU env, each batch
+    restored to the pre-push state and pushed in one physics step loop (GPU physics: close
+    to, not bit-equal with, the CPU run)."""
+    u = env.unwrapped
+    k, cfg, shelf = u.num_envs, u.push_config, u.task_config.shelf
+    rows: list[dict | None] = [None] * len(cands)
+    valid: dict[int, list[int]] = {}
+    for i, c in enumerate(cands):
+        try:
+            t = [torch.tensor(c[key], dtype=torch.float32) for key in ("start", "direction")]
+            validate_push(*t, float(c["length"]), c["roll"], cfg, shelf)
+        except ValueError as e:
+            rows[i] = _head(c) | {"executed": False, "reason": f"invalid: {e}"}
+            continue
+        valid.setdefault(c["roll"], []).append(i)
+    for roll, idx in valid.items():
+        for b in range(0, len(idx), k):
+            part = idx[b : b + k]
+            batch = [cands[i] for i in part + [part[-1]] * (k - len(part))]  # pad to K
+            _restore(env, seed, state)
+            results = u.execute_push(
+                [c["start"] for c in batch],
+                [c["direction"] for c in batch],
+                [c["length"] for c in batch],
+                roll=roll,
+            )
+            for j, i in enumerate(part):
+                ev = _row(results[j])
+                if ev["executed"]:
+                    prims = Primitives(**u.object_primitives(j))
+                    h = hidden_share(*hidden_cells_of(prims, shelf, grid))
+                    ev |= {"hidden": round(h, 4), "delta": round(h - before, 4)}
+                rows[i] = _head(cands[i]) | ev
+    return rows
+
+
 def removal_bound(u, grid, objects: list[int]) -> tuple[float, int]:
     """(lowest hidden share with one of `objects` taken out entirely, that object): what the
     best single push could reach at most, measured like `hidden_fraction`."""
@@ -220,7 +280,10 @@ def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> d
     state = u.get_state_dict()
     cands = _fan(u, cfg)
     t0 = time.perf_counter()
-    rows = _run_candidates(env, pool, seed, state, cands, grid, before, cfg.workers)
+    if u.num_envs > 1:
+        rows = _run_subscenes(env, seed, state, cands, grid, before)
+    else:
+        rows = _run_candidates(env, pool, seed, state, cands, grid, before, cfg.workers)
     seconds = time.perf_counter() - t0
     _restore(env, seed, state)
     ok = [r for r in rows if r["executed"]]
@@ -279,14 +342,14 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
             "use a new --out"
         )
     path.parent.mkdir(parents=True, exist_ok=True)
-    env = make_shelf_env(obs_mode="none", task_config=cfg.task)
+    env = make_shelf_env(num_envs=cfg.subscenes, obs_mode="none", task_config=cfg.task)
     pool = None
     if mode == "fan" and cfg.workers > 1:
         ctx = mp.get_context("forkserver")
         pool = ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg.task,))
     try:
         for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
-            env.reset(seed=seed)
+            _reset(env, seed)
             grid = GridSpec.preset("coarse", env.unwrapped.task_config.shelf.interior_min)
             if mode == "replay":
                 scene = _replay_scene(env, seed, grid, cfg)

@@ -88,6 +88,8 @@ def test_bad_config_names_the_field(tmp_path):
         EvalRevealConfig(workers=0).validate()
     with pytest.raises(ValueError, match="rolls="):
         EvalRevealConfig(rolls=(45,)).validate()
+    with pytest.raises(ValueError, match="subscenes=2"):
+        EvalRevealConfig(subscenes=2, workers=2).validate()
     with pytest.raises(FileNotFoundError, match="replay="):
         EvalRevealConfig(replay=tmp_path / "missing").validate()
     (tmp_path / "r.json").write_text(json.dumps({"mode": "replay", "scenes": {"1": {}}}))
