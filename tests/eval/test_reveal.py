@@ -65,6 +65,7 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     assert png.shape[0] == 240 and png.shape[1] > 1.8 * 240 and png.shape[2] in (3, 4)
 
 
+@pytest.mark.slow  # ~4 min on an idle 2-core CPU (each hidden share casts 300 views)
 def test_two_workers_give_the_serial_results_on_a_tiny_fan(tmp_path):
     # Sideways, into the shelf and backward-oblique, from the same restored pre-push state.
     cfg = dict(seeds="200001", objects=1, directions_deg=(90.0, 180.0, 300.0), lengths=(0.08,))
