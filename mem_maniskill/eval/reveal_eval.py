@@ -287,6 +287,7 @@ def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> d
     seconds = time.perf_counter() - t0
     _restore(env, seed, state)
     ok = [r for r in rows if r["executed"]]
+    safe = [r for r in ok if not r["fell"]]
     deltas = [r["delta"] for r in ok]
     return {
         "hidden_before": round(before, 4),
@@ -295,6 +296,7 @@ def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> d
         "candidates": len(cands),
         "feasible": len(ok),
         "best": min(ok, key=lambda r: r["delta"]) if ok else None,
+        "best_without_fall": min(safe, key=lambda r: r["delta"]) if safe else None,
         "mean_delta": round(float(np.mean(deltas)), 4) if ok else None,
         "falls": sum(r["fell"] for r in ok),
         "candidates_per_s": round(len(cands) / seconds, 4),
@@ -381,6 +383,7 @@ def _means(scenes: dict, mode: str) -> dict:
             "episodes_with_pushes": len(with_push),
         }
     fed = [v for v in vals if v["best"] is not None]
+    safe = [v for v in fed if v.get("best_without_fall") is not None]
     rows = [r for v in vals for r in v["pushes"]]
     by_deg = {}
     for d in sorted({r["deg"] for r in rows}):
@@ -401,6 +404,11 @@ def _means(scenes: dict, mode: str) -> dict:
         "by_direction": by_deg,
         "mean_best_delta": round(float(np.mean([v["best"]["delta"] for v in fed])), 4)
         if fed
+        else None,
+        "mean_best_delta_without_fall": round(
+            float(np.mean([v["best_without_fall"]["delta"] for v in safe])), 4
+        )
+        if safe
         else None,
         "mean_delta": mean("mean_delta", fed),
         "mean_removal_bound": mean("removal_bound", vals),
