@@ -470,8 +470,11 @@ class MEMShelfEnv(BaseEnv):
         (self if step_env is None else step_env).step(qpos)
 
     # ------------------------------------------------------------------ pushes
-    def plan_push(self, start, direction, length: float, env_index: int = 0) -> PushPlan:
-        """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length."""
+    def plan_push(
+        self, start, direction, length: float, env_index: int = 0, roll: int = 0
+    ) -> PushPlan:
+        """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length,
+        tool roll (0: fingers side by side, 90: stacked)."""
         return plan_push(
             self._planner,
             self.agent.robot.get_qpos()[env_index],
@@ -483,18 +486,27 @@ class MEMShelfEnv(BaseEnv):
             self.push_config,
             self.task_config.shelf,
             self.home_qpos()[0],
+            roll,
         )
 
     def execute_push(
-        self, start, direction, length, on_step=None, step_env: gym.Env | None = None
+        self,
+        start,
+        direction,
+        length,
+        on_step=None,
+        roll: int = 0,
+        step_env: gym.Env | None = None,
     ) -> list[PushResult]:
-        """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float).
+        """Plan and execute one push per env (start/direction [B, 2] or [2], length [B] or float,
+        the same tool roll for all).
 
         The PD joint controller tracks the collision-checked path to the pre-approach pose,
-        then the in-shelf waypoints at the push speed, so what the tool touches is pushed for
-        real. Every control step is an `env.step` (of `step_env`, e.g. a RecordEpisode
-        wrapper, if given). Infeasible envs hold still. `on_step(k)` is called after every
-        control step (e.g. for video frames).
+        then the in-shelf waypoints at the push speed, so what the tool touches on the way in
+        and during the stroke is pushed for real (and counts in the displacement). Every
+        control step is an `env.step` (of `step_env`, e.g. a RecordEpisode wrapper, if given).
+        Infeasible envs hold still. `on_step(k)` is called after every control step (e.g. for
+        video frames).
         """
         start = torch.as_tensor(start, dtype=torch.float32).reshape(-1, 2)
         direction = torch.as_tensor(direction, dtype=torch.float32).reshape(-1, 2)
@@ -502,7 +514,7 @@ class MEMShelfEnv(BaseEnv):
         if start.shape[0] != self.num_envs or direction.shape[0] != self.num_envs:
             raise ValueError(f"start/direction: need one row per env ({self.num_envs})")
         plans = [
-            self.plan_push(start[i], direction[i], float(length[i]), i)
+            self.plan_push(start[i], direction[i], float(length[i]), i, roll)
             for i in range(self.num_envs)
         ]
         before = self._object_raw_poses().clone()

@@ -46,15 +46,23 @@ _SPREAD = 97
 def _truth_and_hidden(
     u, grid: GridSpec, cfg: VIGConfig | None, stop_below: int = 0
 ) -> tuple[GroundTruth, torch.Tensor]:
-    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped).
+    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped)."""
+    prims = Primitives(**u.object_primitives())
+    return _truth_and_hidden_of(prims, u.task_config.shelf, grid, cfg, stop_below)
+
+
+def _truth_and_hidden_of(
+    prims: Primitives, shelf, grid: GridSpec, cfg: VIGConfig | None, stop_below: int = 0
+) -> tuple[GroundTruth, torch.Tensor]:
+    """(ground truth, hidden [X, Y] bool) of the given object parts.
 
     The views are cast in groups, in an order that spreads each group over the set; the
     cast stops early once fewer than `stop_below` objects are still unseen (more views only
     see more), else it covers every view."""
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = ground_truth(prims, grid)
     # Two views per chunk: the same result as larger chunks, ~3x faster on a CPU.
     cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
-    poses = look_at_pose(*fixed_views(u.task_config.shelf))
+    poses = look_at_pose(*fixed_views(shelf))
     order = (torch.arange(len(poses)) * _SPREAD) % len(poses)
     seen = torch.zeros(gt.semantics.shape, dtype=torch.bool, device=gt.semantics.device)
     for group in order.split(_VIEW_GROUP):
@@ -72,6 +80,14 @@ def hidden_cells(
     """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
     sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
     gt, hidden = _truth_and_hidden(u, grid, cfg)
+    return gt.semantics, hidden
+
+
+def hidden_cells_of(
+    prims: Primitives, shelf, grid: GridSpec, cfg: VIGConfig | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """`hidden_cells` of the given object parts (e.g. a scene with one object taken out)."""
+    gt, hidden = _truth_and_hidden_of(prims, shelf, grid, cfg)
     return gt.semantics, hidden
 
 
