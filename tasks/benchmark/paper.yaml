@@ -15,7 +15,9 @@ methods:
   - pomdp-cnabu-informed
   - pomdp-cnabu-informed-uo
   - rl-cnabu-push
-seeds: [200013, 200018, 200020, 200022, 200030, 200034, 200051, 200054, 200058, 200068, 200085, 200089, 200092, 200107, 200114, 200127]
+seeds: [200013, 200018, 200020, 200022, 200030, 200034, 200051, 200054, 200058, 200068,
+        200085, 200089, 200092, 200107, 200114, 200127, 200136, 200146, 200148, 200156,
+        200170, 200174, 200175, 200190, 200192]  # the first 25 hard test seeds (mem scenes-hard --split test --n 25)
 trials: 3
 budget: 40                # actions per episode (views + pushes)
 hard_scenes: true         # every seed must pass the hardness filter

@@ -7,7 +7,7 @@ methods:
   - pomdp-cnabu-view
   - pomdp-cnabu-push
   - pomdp-cnabu-informed
-seeds: [200013, 200018, 200020, 200022, 200030, 200034]
+seeds: [200013, 200018, 200020, 200022, 200030, 200034]  # the first 6 hard test seeds
 trials: 1
 budget: 20
 hard_scenes: true

@@ -5,6 +5,7 @@ from dataclasses import replace
 
 import pytest
 
+from mem_maniskill.eval.hardness import hard_seeds
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
 from mem_maniskill.eval.report import paper_values
 from mem_maniskill.eval.suite import (
@@ -33,7 +34,7 @@ def test_shipped_suites():
         "random-view", "pomdp-cnabu-view", "pomdp-cnabu-push", "pomdp-cnabu-informed",
     )  # fmt: skip
     assert (len(quick.seeds), quick.trials, quick.budget) == (6, 1, 20)
-    assert len(quick.episodes()) == 24 and len(paper.episodes()) == 3 * 6 * len(paper.methods)
+    assert len(quick.episodes()) == 24 and len(paper.episodes()) == 3 * 25 * len(paper.methods)
 
 
 def test_paper_values_transcribe_tables_one_and_two():
@@ -115,14 +116,18 @@ def test_episode_seed_per_trial():
         episode_seed(1, -1)
 
 
-def test_a_scene_that_is_not_hard_is_refused():
-    hardness = pytest.importorskip("mem_maniskill.eval.hardness")
-    from mem_maniskill.envs.shelf_env import make_shelf_env
+def test_benchmark_scenes_are_the_first_hard_test_seeds():
+    paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
+    quick = EvalPlanningConfig(suite="tasks/benchmark/quick.yaml").resolve()
+    assert list(quick.seeds) == list(paper.seeds[:6]) and len(paper.seeds) == 25
+    # The scan of 200000..200013: none before the suites' first seed is hard.
+    assert hard_seeds("test", 1) == [paper.seeds[0]]
+    Suite("x", ("random-view",), [paper.seeds[0]], hard_scenes=True).validate()
+    with pytest.raises(ValueError, match="seeds: 200000 .* fail the hardness filter"):
+        Suite("x", ("random-view",), [paper.seeds[0], 200000], hard_scenes=True).validate()
 
-    env = make_shelf_env(obs_mode="none")
-    soft = next(s for s in range(200000, 200100) if not hardness.scene_hardness(env, s).hard)
-    env.close()
-    hard = hardness.hard_seeds("test", 1)
-    Suite("x", ("random-view",), hard, hard_scenes=True).validate()
-    with pytest.raises(ValueError, match=f"seeds: {soft} .* fail the hardness filter"):
-        Suite("x", ("random-view",), [*hard, soft], hard_scenes=True).validate()
+
+@pytest.mark.slow
+def test_paper_suite_lists_the_first_25_hard_test_seeds():
+    paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
+    assert hard_seeds("test", 25) == list(paper.seeds)
