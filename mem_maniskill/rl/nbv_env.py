@@ -149,12 +149,26 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         self._reward = torch.zeros(n, device=self.device)
         self._feasible = torch.ones(n, dtype=torch.bool, device=self.device)
 
-    def _settle(self, steps: int) -> None:
+    def _settle(self, env_idx: torch.Tensor, steps: int) -> None:
         """Physics settling moves the objects: the episode's caches start after it."""
-        super()._settle(steps)
+        super()._settle(env_idx, steps)
         self._worlds.clear()
         self._truths.clear()
         self._quality = None
+
+    def _move_camera_kinematic(self, position: torch.Tensor, target: torch.Tensor) -> list:
+        """Plan each env's camera move (the mapping loop's IK + collision-checked path) and put
+        the feasible ones at their goal at once: the path touches nothing, so the arm's motion
+        along it changes no object, and training needs no control steps for it."""
+        moves = [self.plan_camera_move(position[i], target[i], i) for i in range(self.num_envs)]
+        robot = self.agent.robot
+        q = robot.get_qpos().clone()
+        for i, m in enumerate(moves):
+            if m.feasible:
+                q[i] = m.path[-1].to(self.device)
+        self.agent.reset(q)
+        robot.set_joint_drive_targets(q, joints=robot.get_active_joints())
+        return moves
 
     def collision_world(self, env_index: int = 0) -> CollisionWorld:
         """The episode's collision world (objects do not move in this task: built once)."""
@@ -177,7 +191,7 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         if a.shape[0] != self.num_envs:
             raise ValueError(f"action: need [{self.num_envs}, 6] (one view per env)")
         position, target = self.nbv.view_space.to_world(a.cpu(), self.task_config.shelf)
-        moves = self.move_camera(position, target)
+        moves = self._move_camera_kinematic(position, target)
         feasible = torch.tensor([m.feasible for m in moves], device=self.device)
         frame = self.camera_frame(super().get_obs(unflattened=True))
         evidence = fuse(Observation.from_frame(frame, self.device), self.grid, self._fusion)

@@ -11,7 +11,9 @@ from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 import mem_maniskill
 from mem_maniskill.envs.ur5 import WRIST_CAMERA
 
-ENV_IDS = sorted(mem_maniskill.ENV_IDS)
+# The joint-controlled tasks. MEM-ShelfNBV-v1 acts in the 6D view space with its own Dict
+# observation; its env checks (Gymnasium, SB3, seeds, bad actions) are in tests/rl.
+ENV_IDS = sorted(set(mem_maniskill.ENV_IDS) - {"MEM-ShelfNBV-v1"})
 OBS_MODES = ["none", "state", "state_dict", "rgb+depth+segmentation"]
 WIDTH, HEIGHT = 64, 48
 SMALL_TASK = """\
