@@ -30,7 +30,7 @@ import torch
 
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfGeometry
-from mem_maniskill.envs.kinematics import LINKS
+from mem_maniskill.envs.kinematics import LINKS, IKResult
 from mem_maniskill.envs.motion import MotionPlanner
 from mem_maniskill.envs.ur5 import PUSH_TIP
 from mem_maniskill.mapping.swept import SweptVolume
@@ -66,7 +66,8 @@ class PushConfig:
     waypoint_spacing: float = 0.01
     """Cartesian spacing of tool waypoints (m)."""
     ik_chunk: int = 8
-    """Waypoints solved per batched IK call, each chunk seeded by the previous one's end."""
+    """Iterative IK (`MotionConfig.ik="iterative"`, the reference): waypoints solved per
+    batched call, each chunk seeded by the previous one's end."""
     ik_branches: int = 3
     """Distinct IK branches at the pre-approach pose tried per heading (elbow, wrist)."""
     speed: float = 0.10
@@ -297,8 +298,9 @@ def _tool_path(
 def _follow(
     planner: MotionPlanner, q0: torch.Tensor, poses: torch.Tensor, chunk: int
 ) -> torch.Tensor | None:
-    """Joint solutions [T, 6] along tool poses [T, 4, 4] from q0 on its IK branch; None
-    where IK fails. Chunks of waypoints are solved as one batch from the last solution."""
+    """Reference (`MotionConfig.ik="iterative"`): joint solutions [T, 6] along tool poses
+    [T, 4, 4] from q0 by damped least squares, chunks of waypoints solved as one batch seeded
+    by the last solution; None where IK fails."""
     kin = planner.kin[PUSH_TIP]
     out, q = [], q0
     for k in range(0, len(poses), chunk):
@@ -309,6 +311,29 @@ def _follow(
         out.append(qs)
         q = qs[-1]
     return torch.cat(out)
+
+
+def _track(planner: MotionPlanner, q0: torch.Tensor, sol: IKResult) -> torch.Tensor | None:
+    """Joint solutions [T, 6] along the closed-form solutions `sol` ([T, 8] branches) from
+    q0: at each waypoint the converged branch nearest the previous one (modulo a turn; the
+    branch index alone changes where the wrist passes q5 = 0), unwrapped to follow q0 where
+    that keeps the joint limits, as `_follow` does. None where a waypoint has no solution."""
+    ok = sol.converged
+    if not bool(ok.any(dim=1).all()):
+        return None
+    q = sol.qpos
+    inf = torch.tensor(math.inf, device=q.device)
+    first = torch.where(ok[0], _turn(q[0] - q0).abs().amax(-1), inf).argmin()
+    gap = _turn(q[1:, :, None] - q[:-1, None, :]).abs().amax(-1)  # [T-1, now, before]
+    nearest = torch.where(ok[1:, :, None], gap, inf).argmin(dim=1).tolist()  # [T-1][before]
+    branch = [int(first)]
+    for row in nearest:
+        branch.append(row[branch[-1]])
+    chosen = q[torch.arange(len(q), device=q.device), torch.tensor(branch, device=q.device)]
+    steps = _turn(torch.diff(torch.cat([q0[None], chosen]), dim=0))
+    unwrapped = q0 + torch.cumsum(steps, dim=0)
+    keep = planner.kin[PUSH_TIP].within_limits(unwrapped)
+    return torch.where(keep[:, None], unwrapped, chosen)
 
 
 def _plan_heading(
@@ -341,10 +366,14 @@ def _plan_heading(
     if len(candidates) == 0:
         plan.reason = reason
         return plan
+    # Closed form: the whole path's 8 branches in one batch, shared by the branches tried.
+    # The iterative reference's tolerances (1 mm, 0.01 rad): next to the wrist singularity
+    # (q5 = 0) the float32 poses pin q4 and q6 down only to about 1e-4 rad.
+    sol = kin.analytic_ik(poses[1:], tol=1e-3) if planner.cfg.ik == "analytic" else None
     reasons = []
     for q_via in _branches(candidates, cfg.ik_branches):
         reason, transit, inside = _follow_branch(
-            planner, current, q_via, poses, path.n_descent, world, static, home, cfg
+            planner, current, q_via, poses, sol, path.n_descent, world, static, home, cfg
         )
         if reason == "ok":
             n_enter = 1 + path.n_enter
@@ -397,16 +426,21 @@ def _follow_branch(
     current: torch.Tensor,
     q_via: torch.Tensor,
     poses: torch.Tensor,
+    sol: IKResult | None,
     n_out: int,
     world: CollisionWorld,
     static: CollisionWorld,
     home: torch.Tensor | None,
     cfg: PushConfig,
 ) -> tuple[str, torch.Tensor | None, torch.Tensor | None]:
-    """(reason, transit, inside) of the tool path on the IK branch of `q_via`; cheap checks
-    first, the transit (checked against everything) last."""
+    """(reason, transit, inside) of the tool path on the IK branch of `q_via`, tracked
+    through the closed-form solutions `sol` of `poses[1:]` (None: by the iterative reference);
+    cheap checks first, the transit (checked against everything) last."""
     kin = planner.kin[PUSH_TIP]
-    q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    if sol is None:
+        q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    else:
+        q_in = _track(planner, q_via, sol)
     if q_in is None:
         return "unreachable", None, None
     if not bool(kin.within_limits(q_in).all()):
