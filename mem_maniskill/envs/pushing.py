@@ -313,27 +313,45 @@ def _follow(
     return torch.cat(out)
 
 
-def _track(planner: MotionPlanner, q0: torch.Tensor, sol: IKResult) -> torch.Tensor | None:
-    """Joint solutions [T, 6] along the closed-form solutions `sol` ([T, 8] branches) from
-    q0: at each waypoint the converged branch nearest the previous one (modulo a turn; the
-    branch index alone changes where the wrist passes q5 = 0), unwrapped to follow q0 where
-    that keeps the joint limits, as `_follow` does. None where a waypoint has no solution."""
-    ok = sol.converged
-    if not bool(ok.any(dim=1).all()):
-        return None
-    q = sol.qpos
+MAX_JOINT_STEP = 0.25
+"""Largest joint change between neighbouring tool waypoints (rad); more is 'discontinuous'."""
+
+
+def _track(
+    planner: MotionPlanner, q0: torch.Tensor, poses: torch.Tensor, sol: IKResult
+) -> torch.Tensor | None:
+    """Joint solutions [T, 6] along tool poses [T, 4, 4] from q0, given their closed-form
+    solutions `sol` ([T, 8] branches): at each waypoint the converged branch nearest the
+    previous solution (modulo a turn; the branch index alone changes where the wrist passes
+    q5 = 0). Where none lies within `MAX_JOINT_STEP` (next to the wrist singularity the
+    closed form loses the branch), that waypoint is solved iteratively from the previous
+    one, as `_follow` does. Unwrapped to follow q0 where that keeps the joint limits; None
+    where a waypoint has no solution."""
+    q, ok = sol.qpos, sol.converged
     inf = torch.tensor(math.inf, device=q.device)
-    first = torch.where(ok[0], _turn(q[0] - q0).abs().amax(-1), inf).argmin()
     gap = _turn(q[1:, :, None] - q[:-1, None, :]).abs().amax(-1)  # [T-1, now, before]
-    nearest = torch.where(ok[1:, :, None], gap, inf).argmin(dim=1).tolist()  # [T-1][before]
-    branch = [int(first)]
-    for row in nearest:
-        branch.append(row[branch[-1]])
-    chosen = q[torch.arange(len(q), device=q.device), torch.tensor(branch, device=q.device)]
-    steps = _turn(torch.diff(torch.cat([q0[None], chosen]), dim=0))
-    unwrapped = q0 + torch.cumsum(steps, dim=0)
-    keep = planner.kin[PUSH_TIP].within_limits(unwrapped)
-    return torch.where(keep[:, None], unwrapped, chosen)
+    gap = torch.where(ok[1:, :, None], gap, inf)
+    step, nearest = (v.tolist() for v in gap.min(dim=1))  # [T-1][before]
+    kin = planner.kin[PUSH_TIP]
+    chosen, branch, prev = [], -1, q0
+    for t in range(len(q)):
+        if branch >= 0 and step[t - 1][branch] <= MAX_JOINT_STEP:
+            branch = nearest[t - 1][branch]
+        else:  # from q0 or an iterative solution: the nearest of all branches
+            d = torch.where(ok[t], _turn(q[t] - prev).abs().amax(-1), inf)
+            branch = int(d.argmin()) if float(d.min()) <= MAX_JOINT_STEP else -1
+        if branch >= 0:
+            prev = q[t, branch]
+        else:
+            it = kin.ik(poses[t : t + 1], prev[None])
+            if not bool(it.converged.all()):
+                return None
+            prev = it.qpos[0, 0]
+        chosen.append(prev)
+    wrapped = torch.stack(chosen)
+    unwrapped = q0 + torch.cumsum(_turn(torch.diff(torch.cat([q0[None], wrapped]), dim=0)), 0)
+    keep = kin.within_limits(unwrapped)
+    return torch.where(keep[:, None], unwrapped, wrapped)
 
 
 def _plan_heading(
@@ -440,13 +458,13 @@ def _follow_branch(
     if sol is None:
         q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
     else:
-        q_in = _track(planner, q_via, sol)
+        q_in = _track(planner, q_via, poses[1:], sol)
     if q_in is None:
         return "unreachable", None, None
     if not bool(kin.within_limits(q_in).all()):
         return "joint_limits", None, None
     full = torch.cat([q_via[None], q_in])
-    if float((full[1:] - full[:-1]).abs().max()) > 0.25:
+    if float((full[1:] - full[:-1]).abs().max()) > MAX_JOINT_STEP:
         return "discontinuous", None, None
     inside = full[n_out:]
     hit, reason = _inside_collision(planner, inside, static)

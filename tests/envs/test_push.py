@@ -9,9 +9,11 @@ import pytest
 import torch
 
 from mem_maniskill.envs.catalogue import object_class
-from mem_maniskill.envs.kinematics import LINKS
+from mem_maniskill.envs.kinematics import LINKS, ur5_kinematics
 from mem_maniskill.envs.layout import Placement
-from mem_maniskill.envs.pushing import fan_direction
+from mem_maniskill.envs.motion import MotionConfig, MotionPlanner
+from mem_maniskill.envs.pushing import _track, fan_direction, plan_push
+from mem_maniskill.envs.ur5 import PUSH_TIP
 from mem_maniskill.mapping.swept import inside_polygon
 
 BOX = object_class("cracker_box").label
@@ -146,3 +148,62 @@ def test_bad_push_inputs_raise(two_objects):
         u.plan_push([0.0, 0.74], [0.0, 1.0], 0.1, roll=45)
     with pytest.raises(ValueError, match="layout"):
         u.reset(options={"layout": [Placement(BOX, 2.0, 0.8, 0.0)], "reconfigure": True})
+
+
+def _plan_with(u, planner, start, direction, length):
+    return plan_push(
+        planner,
+        u.agent.robot.get_qpos()[0],
+        torch.tensor(start, dtype=torch.float32),
+        torch.tensor(direction, dtype=torch.float32),
+        length,
+        u.collision_world(),
+        u._static_world,
+        u.push_config,
+        u.task_config.shelf,
+        u.home_qpos()[0],
+    )
+
+
+def test_closed_form_push_plans_agree_with_the_iterative_reference(two_objects):
+    # Straight in, diagonal, sideways (an angled entry) and into the wall: the same verdict,
+    # reason and heading; the feasible paths put the tool on the same points, continuously.
+    u = two_objects
+    reference = MotionPlanner(u.device, MotionConfig(ik="iterative"))
+    d = (np.array([1.0, 1.0]) / math.sqrt(2)).tolist()
+    cases = [
+        ([0.0, 0.74], [0.0, 1.0], 0.12),
+        ((np.array([0.0, 0.80]) - 0.11 * np.array(d)).tolist(), d, 0.14),
+        ([-0.17, 0.82], [1.0, 0.0], 0.16),
+        ([0.20, 0.90], fan_direction(240.0).tolist(), 0.10),
+        ([-0.30, 0.74], [-1.0, 0.0], 0.20),
+    ]
+    kin = ur5_kinematics("cpu", PUSH_TIP)
+    verdicts = []
+    for case in cases:
+        new, ref = u.plan_push(*case), _plan_with(u, reference, *case)
+        verdicts.append(new.feasible)
+        assert (new.feasible, new.reason) == (ref.feasible, ref.reason), case
+        assert new.heading == pytest.approx(ref.heading), case
+        if new.feasible:
+            tip, tip_ref = (kin.end_pose(p.inside.cpu())[:, :3, 3] for p in (new, ref))
+            assert float((tip - tip_ref).abs().max()) < 2e-3
+            assert float(new.inside.diff(dim=0).abs().max()) <= 0.25
+    assert True in verdicts and False in verdicts
+
+
+def test_branch_tracking_crosses_the_wrist_singularity():
+    # A joint path whose wrist (q5) passes through 0: the closed-form branch index changes
+    # there; the tracked solutions follow the path itself.
+    kin = ur5_kinematics("cpu", PUSH_TIP)
+    s = torch.linspace(0, 1, 60)[:, None]
+    a = torch.tensor([1.2, -1.4, 1.8, -1.9, 0.3, 0.4])
+    b = torch.tensor([1.0, -1.2, 1.6, -1.6, -0.3, 0.6])
+    q = a + s * (b - a)
+    poses = kin.end_pose(q)
+    sol = kin.analytic_ik(poses, tol=1e-3)
+    out = _track(MotionPlanner("cpu"), q[0], poses, sol)
+    assert out is not None
+    assert float((out - q).abs().max()) < 1e-2
+    branch = (sol.qpos - q[:, None]).abs().amax(-1).argmin(dim=1)
+    assert len(set(branch.tolist())) > 1  # the branch index did change along the path
