@@ -63,8 +63,8 @@ class BenchConfig:
     reference; plan: view-selection, push-selection and iteration seconds of every method on
     one scene; nbv-env: MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling)."""
     frames: int = 10
-    """Frames (fusion) or camera moves (env) to time; vig: reference views = frames // 5;
-    nbv-env: steps per process."""
+    """Frames (fusion) or camera moves and push plans (env) to time; vig: reference views =
+    frames // 5; nbv-env: steps per process."""
     stride: int = 16
     """vig: pixel stride of the cast rays."""
     seed: int = 3

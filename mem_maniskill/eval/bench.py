@@ -107,11 +107,52 @@ def bench_fusion(cfg) -> dict:
     }
 
 
+def _push_plans_ms(u, reference, count: int) -> dict:
+    """Milliseconds per push plan (`plan_push`) of ours and the reference planner on `count`
+    candidates of `mem eval-reveal`'s fan in the current scene, from the arm's current
+    configuration, and how often their verdicts agree."""
+    from mem_maniskill.envs.pushing import plan_push, validate_push
+    from mem_maniskill.eval.reveal_eval import EvalRevealConfig, _fan
+
+    shelf, pc = u.task_config.shelf, u.push_config
+    cands = []
+    for c in _fan(u, EvalRevealConfig()):
+        start, d = torch.tensor(c["start"]).float(), torch.tensor(c["direction"]).float()
+        try:
+            validate_push(start, d, c["length"], 0, pc, shelf)
+        except ValueError:
+            continue
+        cands.append((start, d, c["length"]))
+    cands = cands[:: max(1, len(cands) // count)][:count]
+    args = (u.collision_world(), u._static_world, pc, shelf, u.home_qpos()[0])
+    qpos = u.agent.robot.get_qpos()[0]
+    times: dict[str, float] = {"ours": 0.0, "reference": 0.0}
+    agree = feasible = 0
+    for start, d, length in cands:
+        verdicts = []
+        for name, planner in (("ours", u._planner), ("reference", reference)):
+            t = time.perf_counter()
+            verdicts.append(plan_push(planner, qpos, start, d, length, *args).feasible)
+            times[name] += time.perf_counter() - t
+        agree += verdicts[0] == verdicts[1]
+        feasible += verdicts[0]
+    n = max(1, len(cands))
+    return {
+        "push_plan_ms": round(times["ours"] / n * 1000, 1),
+        "push_plan_reference_ms": round(times["reference"] / n * 1000, 1),
+        "push_plan_speedup": round(times["reference"] / max(times["ours"], 1e-9), 1),
+        "push_candidates": len(cands),
+        "push_feasible": feasible,
+        "push_feasibility_agrees_with_reference": agree,
+    }
+
+
 def bench_env(cfg) -> dict:
     """Reset (scene rebuild + settling) time, and seconds per camera move (plan + execute) and
     per render of the wrist camera, at the configured camera resolution. Planning is timed
     against the reference planner (iterative IK from 25 seeds, every sphere pair tested) on
-    the same requests; both must agree on feasibility."""
+    the same requests; both must agree on feasibility. Push planning likewise, on `frames`
+    candidates of the reveal fan, against the iterative-IK reference."""
     from mem_maniskill.envs.motion import MotionConfig, MotionPlanner
 
     env = make_shelf_env()
@@ -141,6 +182,7 @@ def bench_env(cfg) -> dict:
         t = time.perf_counter()
         u.camera_frame()
         render.append(time.perf_counter() - t)
+    pushes = _push_plans_ms(u, MotionPlanner(u.device, MotionConfig(ik="iterative")), cfg.frames)
     env.close()
     return {
         "reset_s": round(float(np.mean(resets)), 3),
@@ -154,7 +196,7 @@ def bench_env(cfg) -> dict:
         "moves": cfg.frames,
         "feasible": int(feasible),
         "camera": [u.task_config.camera.width, u.task_config.camera.height],
-    }
+    } | pushes
 
 
 def bench_vig(cfg) -> dict:

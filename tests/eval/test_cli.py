@@ -78,6 +78,8 @@ def test_bench_fusion_and_env_print_ratios(capsys):
     main(["bench", "env", "--frames", "2"])
     env = json.loads(capsys.readouterr().out)
     assert env["moves"] == 2 and env["reset_s"] > 0 and env["step_s"] > 0
+    assert env["push_candidates"] == 2 and env["push_feasibility_agrees_with_reference"] == 2
+    assert env["push_plan_ms"] > 0 and env["push_plan_reference_ms"] > 0
 
 
 def test_bench_vig_matches_its_reference(capsys):
