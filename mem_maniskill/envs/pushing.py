@@ -365,7 +365,7 @@ def _plan_heading(
     static: CollisionWorld,
     cfg: PushConfig,
     shelf: ShelfGeometry,
-    home: torch.Tensor | None,
+    home: _Detour | None,
 ) -> PushPlan:
     """Plan one push with the gripper at `yaw` (see `plan_push`)."""
     path = _tool_path(start, end, yaw, cfg, shelf)
@@ -448,7 +448,7 @@ def _follow_branch(
     n_out: int,
     world: CollisionWorld,
     static: CollisionWorld,
-    home: torch.Tensor | None,
+    home: _Detour | None,
     cfg: PushConfig,
 ) -> tuple[str, torch.Tensor | None, torch.Tensor | None]:
     """(reason, transit, inside) of the tool path on the IK branch of `q_via`, tracked
@@ -474,13 +474,31 @@ def _follow_branch(
     return reason, transit, inside
 
 
+@dataclass
+class _Detour:
+    """The transit's detour through `home`: its first leg (current -> home) is the same for
+    every heading and branch of a push, so it is checked once, when first needed."""
+
+    home: torch.Tensor
+    leg: torch.Tensor | None = None
+    free: bool = False
+
+    def first_leg(
+        self, planner: MotionPlanner, current: torch.Tensor, world: CollisionWorld
+    ) -> torch.Tensor:
+        if self.leg is None:
+            self.leg = planner.dense_path(current, self.home.to(current.device).float())
+            self.free = not planner.path_collision(self.leg, world)[0]
+        return self.leg
+
+
 def _transit(
     planner: MotionPlanner,
     current: torch.Tensor,
     q_via: torch.Tensor,
     descent: torch.Tensor,
     world: CollisionWorld,
-    home: torch.Tensor | None,
+    home: _Detour | None,
 ) -> tuple[torch.Tensor | None, str]:
     """Collision-free joint path current -> via -> pre-approach pose (checked against
     everything: it is executed kinematically), through `home` when the direct one collides."""
@@ -488,11 +506,12 @@ def _transit(
     hit, reason = planner.path_collision(transit, world)
     if hit and home is not None:
         # From some camera views the straight line clips the shelf: go through home.
-        home = home.to(current.device).float()
-        transit = torch.cat(
-            [planner.dense_path(current, home), planner.dense_path(home, q_via), descent]
-        )
-        hit, reason = planner.path_collision(transit, world)
+        first = home.first_leg(planner, current, world)
+        via_home = planner.dense_path(home.home.to(current.device).float(), q_via)
+        rest = torch.cat([via_home, descent])
+        transit = torch.cat([first, rest])
+        # A free first leg adds no hit: the verdict (and first obstacle) is the rest's.
+        hit, reason = planner.path_collision(rest if home.free else transit, world)
     return (None, reason) if hit else (transit, "ok")
 
 
@@ -537,9 +556,10 @@ def plan_push(
     end = start + float(length) * d
     current = current.to(planner.kin[PUSH_TIP].device).float()
     first = None
+    detour = None if home is None else _Detour(home)
     for yaw in entry_headings(d, cfg):
         plan = _plan_heading(
-            planner, current, start, end, yaw, roll, world, static, cfg, shelf, home
+            planner, current, start, end, yaw, roll, world, static, cfg, shelf, detour
         )
         if plan.feasible:
             return plan
