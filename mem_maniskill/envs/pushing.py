@@ -546,9 +546,10 @@ def plan_push(
     roll: int = 0,
 ) -> PushPlan:
     """Plan one push: the entry headings of `entry_headings` in order, the first feasible
-    wins (else the first heading's refusal). IK along the whole tool path, collision checks
-    against the shelf, continuity. `home`: a configuration to route the transit through
-    when the direct one collides."""
+    wins (else the first heading's refusal). IK along the whole tool path (closed form, one
+    batch per heading; `MotionConfig.ik="iterative"`: the damped-least-squares reference),
+    collision checks against the shelf, continuity. `home`: a configuration to route the
+    transit through when the direct one collides."""
     cfg.validate()
     start, direction = start.float().cpu(), direction.float().cpu()
     validate_push(start, direction, float(length), roll, cfg, shelf)
