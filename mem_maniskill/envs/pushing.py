@@ -30,7 +30,7 @@ import torch
 
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfGeometry
-from mem_maniskill.envs.kinematics import LINKS
+from mem_maniskill.envs.kinematics import LINKS, IKResult
 from mem_maniskill.envs.motion import MotionPlanner
 from mem_maniskill.envs.ur5 import PUSH_TIP
 from mem_maniskill.mapping.swept import SweptVolume
@@ -66,7 +66,8 @@ class PushConfig:
     waypoint_spacing: float = 0.01
     """Cartesian spacing of tool waypoints (m)."""
     ik_chunk: int = 8
-    """Waypoints solved per batched IK call, each chunk seeded by the previous one's end."""
+    """Iterative IK (`MotionConfig.ik="iterative"`, the reference): waypoints solved per
+    batched call, each chunk seeded by the previous one's end."""
     ik_branches: int = 3
     """Distinct IK branches at the pre-approach pose tried per heading (elbow, wrist)."""
     speed: float = 0.10
@@ -297,8 +298,9 @@ def _tool_path(
 def _follow(
     planner: MotionPlanner, q0: torch.Tensor, poses: torch.Tensor, chunk: int
 ) -> torch.Tensor | None:
-    """Joint solutions [T, 6] along tool poses [T, 4, 4] from q0 on its IK branch; None
-    where IK fails. Chunks of waypoints are solved as one batch from the last solution."""
+    """Reference (`MotionConfig.ik="iterative"`): joint solutions [T, 6] along tool poses
+    [T, 4, 4] from q0 by damped least squares, chunks of waypoints solved as one batch seeded
+    by the last solution; None where IK fails."""
     kin = planner.kin[PUSH_TIP]
     out, q = [], q0
     for k in range(0, len(poses), chunk):
@@ -309,6 +311,47 @@ def _follow(
         out.append(qs)
         q = qs[-1]
     return torch.cat(out)
+
+
+MAX_JOINT_STEP = 0.25
+"""Largest joint change between neighbouring tool waypoints (rad); more is 'discontinuous'."""
+
+
+def _track(
+    planner: MotionPlanner, q0: torch.Tensor, poses: torch.Tensor, sol: IKResult
+) -> torch.Tensor | None:
+    """Joint solutions [T, 6] along tool poses [T, 4, 4] from q0, given their closed-form
+    solutions `sol` ([T, 8] branches): at each waypoint the converged branch nearest the
+    previous solution (modulo a turn; the branch index alone changes where the wrist passes
+    q5 = 0). Where none lies within `MAX_JOINT_STEP` (next to the wrist singularity the
+    closed form loses the branch), that waypoint is solved iteratively from the previous
+    one, as `_follow` does. Unwrapped to follow q0 where that keeps the joint limits; None
+    where a waypoint has no solution."""
+    q, ok = sol.qpos, sol.converged
+    inf = torch.tensor(math.inf, device=q.device)
+    gap = _turn(q[1:, :, None] - q[:-1, None, :]).abs().amax(-1)  # [T-1, now, before]
+    gap = torch.where(ok[1:, :, None], gap, inf)
+    step, nearest = (v.tolist() for v in gap.min(dim=1))  # [T-1][before]
+    kin = planner.kin[PUSH_TIP]
+    chosen, branch, prev = [], -1, q0
+    for t in range(len(q)):
+        if branch >= 0 and step[t - 1][branch] <= MAX_JOINT_STEP:
+            branch = nearest[t - 1][branch]
+        else:  # from q0 or an iterative solution: the nearest of all branches
+            d = torch.where(ok[t], _turn(q[t] - prev).abs().amax(-1), inf)
+            branch = int(d.argmin()) if float(d.min()) <= MAX_JOINT_STEP else -1
+        if branch >= 0:
+            prev = q[t, branch]
+        else:
+            it = kin.ik(poses[t : t + 1], prev[None])
+            if not bool(it.converged.all()):
+                return None
+            prev = it.qpos[0, 0]
+        chosen.append(prev)
+    wrapped = torch.stack(chosen)
+    unwrapped = q0 + torch.cumsum(_turn(torch.diff(torch.cat([q0[None], wrapped]), dim=0)), 0)
+    keep = kin.within_limits(unwrapped)
+    return torch.where(keep[:, None], unwrapped, wrapped)
 
 
 def _plan_heading(
@@ -322,7 +365,7 @@ def _plan_heading(
     static: CollisionWorld,
     cfg: PushConfig,
     shelf: ShelfGeometry,
-    home: torch.Tensor | None,
+    home: _Detour | None,
 ) -> PushPlan:
     """Plan one push with the gripper at `yaw` (see `plan_push`)."""
     path = _tool_path(start, end, yaw, cfg, shelf)
@@ -341,10 +384,14 @@ def _plan_heading(
     if len(candidates) == 0:
         plan.reason = reason
         return plan
+    # Closed form: the whole path's 8 branches in one batch, shared by the branches tried.
+    # The iterative reference's tolerances (1 mm, 0.01 rad): next to the wrist singularity
+    # (q5 = 0) the float32 poses pin q4 and q6 down only to about 1e-4 rad.
+    sol = kin.analytic_ik(poses[1:], tol=1e-3) if planner.cfg.ik == "analytic" else None
     reasons = []
     for q_via in _branches(candidates, cfg.ik_branches):
         reason, transit, inside = _follow_branch(
-            planner, current, q_via, poses, path.n_descent, world, static, home, cfg
+            planner, current, q_via, poses, sol, path.n_descent, world, static, home, cfg
         )
         if reason == "ok":
             n_enter = 1 + path.n_enter
@@ -397,22 +444,27 @@ def _follow_branch(
     current: torch.Tensor,
     q_via: torch.Tensor,
     poses: torch.Tensor,
+    sol: IKResult | None,
     n_out: int,
     world: CollisionWorld,
     static: CollisionWorld,
-    home: torch.Tensor | None,
+    home: _Detour | None,
     cfg: PushConfig,
 ) -> tuple[str, torch.Tensor | None, torch.Tensor | None]:
-    """(reason, transit, inside) of the tool path on the IK branch of `q_via`; cheap checks
-    first, the transit (checked against everything) last."""
+    """(reason, transit, inside) of the tool path on the IK branch of `q_via`, tracked
+    through the closed-form solutions `sol` of `poses[1:]` (None: by the iterative reference);
+    cheap checks first, the transit (checked against everything) last."""
     kin = planner.kin[PUSH_TIP]
-    q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    if sol is None:
+        q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    else:
+        q_in = _track(planner, q_via, poses[1:], sol)
     if q_in is None:
         return "unreachable", None, None
     if not bool(kin.within_limits(q_in).all()):
         return "joint_limits", None, None
     full = torch.cat([q_via[None], q_in])
-    if float((full[1:] - full[:-1]).abs().max()) > 0.25:
+    if float((full[1:] - full[:-1]).abs().max()) > MAX_JOINT_STEP:
         return "discontinuous", None, None
     inside = full[n_out:]
     hit, reason = _inside_collision(planner, inside, static)
@@ -422,13 +474,31 @@ def _follow_branch(
     return reason, transit, inside
 
 
+@dataclass
+class _Detour:
+    """The transit's detour through `home`: its first leg (current -> home) is the same for
+    every heading and branch of a push, so it is checked once, when first needed."""
+
+    home: torch.Tensor
+    leg: torch.Tensor | None = None
+    free: bool = False
+
+    def first_leg(
+        self, planner: MotionPlanner, current: torch.Tensor, world: CollisionWorld
+    ) -> torch.Tensor:
+        if self.leg is None:
+            self.leg = planner.dense_path(current, self.home.to(current.device).float())
+            self.free = not planner.path_collision(self.leg, world)[0]
+        return self.leg
+
+
 def _transit(
     planner: MotionPlanner,
     current: torch.Tensor,
     q_via: torch.Tensor,
     descent: torch.Tensor,
     world: CollisionWorld,
-    home: torch.Tensor | None,
+    home: _Detour | None,
 ) -> tuple[torch.Tensor | None, str]:
     """Collision-free joint path current -> via -> pre-approach pose (checked against
     everything: it is executed kinematically), through `home` when the direct one collides."""
@@ -436,11 +506,12 @@ def _transit(
     hit, reason = planner.path_collision(transit, world)
     if hit and home is not None:
         # From some camera views the straight line clips the shelf: go through home.
-        home = home.to(current.device).float()
-        transit = torch.cat(
-            [planner.dense_path(current, home), planner.dense_path(home, q_via), descent]
-        )
-        hit, reason = planner.path_collision(transit, world)
+        first = home.first_leg(planner, current, world)
+        via_home = planner.dense_path(home.home.to(current.device).float(), q_via)
+        rest = torch.cat([via_home, descent])
+        transit = torch.cat([first, rest])
+        # A free first leg adds no hit: the verdict (and first obstacle) is the rest's.
+        hit, reason = planner.path_collision(rest if home.free else transit, world)
     return (None, reason) if hit else (transit, "ok")
 
 
@@ -475,9 +546,10 @@ def plan_push(
     roll: int = 0,
 ) -> PushPlan:
     """Plan one push: the entry headings of `entry_headings` in order, the first feasible
-    wins (else the first heading's refusal). IK along the whole tool path, collision checks
-    against the shelf, continuity. `home`: a configuration to route the transit through
-    when the direct one collides."""
+    wins (else the first heading's refusal). IK along the whole tool path (closed form, one
+    batch per heading; `MotionConfig.ik="iterative"`: the damped-least-squares reference),
+    collision checks against the shelf, continuity. `home`: a configuration to route the
+    transit through when the direct one collides."""
     cfg.validate()
     start, direction = start.float().cpu(), direction.float().cpu()
     validate_push(start, direction, float(length), roll, cfg, shelf)
@@ -485,9 +557,10 @@ def plan_push(
     end = start + float(length) * d
     current = current.to(planner.kin[PUSH_TIP].device).float()
     first = None
+    detour = None if home is None else _Detour(home)
     for yaw in entry_headings(d, cfg):
         plan = _plan_heading(
-            planner, current, start, end, yaw, roll, world, static, cfg, shelf, home
+            planner, current, start, end, yaw, roll, world, static, cfg, shelf, detour
         )
         if plan.feasible:
             return plan
