@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DATA_FILES = [
     "tasks/shelf.yaml",
     "tasks/shelf_sparse.yaml",
-    "tasks/planning_eval.yaml",
+    "tasks/benchmark/paper.yaml",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",
     "assets/weights/cnabu_push.pt",

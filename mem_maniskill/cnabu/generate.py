@@ -29,12 +29,12 @@ from mem_maniskill.cnabu.data import (
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
+from mem_maniskill.geometry.views import RandomViewProposer, ViewSpace, fixed_views
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.parallel import connect_ray, unordered_map
-from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views
 
 
 @dataclass

@@ -15,7 +15,8 @@ from functools import cached_property
 import numpy as np
 
 from mem_maniskill.envs.catalogue import CATALOGUE, ObjectClass
-from mem_maniskill.envs.config import SceneDistribution, ShelfGeometry
+from mem_maniskill.envs.config import SceneDistribution
+from mem_maniskill.geometry.shelf import ShelfGeometry
 
 
 @dataclass(frozen=True)

@@ -29,10 +29,10 @@ import numpy as np
 import torch
 
 from mem_maniskill.envs.collision import CollisionWorld
-from mem_maniskill.envs.config import ShelfGeometry
 from mem_maniskill.envs.kinematics import LINKS
 from mem_maniskill.envs.motion import MotionPlanner
 from mem_maniskill.envs.ur5 import PUSH_TIP
+from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.swept import SweptVolume
 
 PUSH_MECHANICS = 2

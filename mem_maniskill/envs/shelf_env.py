@@ -20,10 +20,11 @@ from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement, sample_layout
-from mem_maniskill.envs.motion import ArmMove, MotionConfig, MotionPlanner, look_at_pose
+from mem_maniskill.envs.motion import ArmMove, MotionConfig, MotionPlanner
 from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_push
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
 from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
+from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.registration import MAX_EPISODE_STEPS
 
 CAMERA = WRIST_CAMERA

@@ -19,8 +19,8 @@ from mani_skill.utils.structs import Actor, Pose
 from sapien.physx import PhysxMaterial
 
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
-from mem_maniskill.envs.config import ShelfGeometry
 from mem_maniskill.envs.layout import Placement
+from mem_maniskill.geometry.shelf import ShelfGeometry
 
 WOOD = (0.62, 0.47, 0.32)
 PEDESTAL = (0.35, 0.35, 0.38)

@@ -10,11 +10,11 @@ import torch
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import view_sequence
 
 
 def _capture_frames(seed: int, count: int) -> tuple[list[dict], object]:
@@ -160,8 +160,8 @@ def bench_env(cfg) -> dict:
 def bench_vig(cfg) -> dict:
     """VIG of the 300 fixed views on a 5 mm belief (the demo's belief after 4 views): batched
     torch vs the per-ray reference (timed on a few views, scaled to 300)."""
-    from mem_maniskill.envs.motion import look_at_pose
-    from mem_maniskill.planning.views import fixed_views
+    from mem_maniskill.geometry.camera import look_at_pose
+    from mem_maniskill.geometry.views import fixed_views
     from mem_maniskill.planning.vig import VIGConfig, vig, vig_reference
 
     frames, grid = _capture_frames(cfg.seed, 4)

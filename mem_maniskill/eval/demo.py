@@ -23,13 +23,13 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import view_sequence
 
 
 @dataclass

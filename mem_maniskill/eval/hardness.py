@@ -28,12 +28,12 @@ from tqdm import tqdm
 
 from mem_maniskill.envs.config import ShelfTaskConfig, WristCamera
 from mem_maniskill.envs.layout import Placement
-from mem_maniskill.envs.motion import look_at_pose
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
-from mem_maniskill.planning.views import fixed_views
 from mem_maniskill.planning.vig import VIGConfig, visibility
 
 HARDNESS_GRID = "coarse"

@@ -16,12 +16,12 @@ from typing import Protocol
 
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
-from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.geometry.views import ViewSpace, fixed_views, random_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views
 from mem_maniskill.planning.vig import VIGConfig, entropy, visibility
 
 
@@ -57,14 +57,11 @@ class RandomViews:
     name = "random"
 
     def __init__(self, shelf: ShelfGeometry, seed: int, space: ViewSpace | None = None):
-        self.shelf = shelf
-        self.space = space or ViewSpace()
-        self.proposer = RandomViewProposer(seed)
+        self.stream = random_views(shelf, seed, space)
 
     def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
-        while True:
-            p, t = self.space.to_world(self.proposer.propose(), self.shelf)
-            yield ViewCandidate(p[0], t[0])
+        for p, t in self.stream:
+            yield ViewCandidate(p, t)
 
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
         """Random views remember nothing."""

@@ -14,12 +14,12 @@ from collections.abc import Iterator
 
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.proposers import ViewCandidate
-from mem_maniskill.planning.views import ViewSpace
 from mem_maniskill.rl.observation import (
     History,
     NBVObsConfig,

@@ -18,13 +18,14 @@ from dataclasses import dataclass, field
 import torch
 
 from mem_maniskill.cnabu.inference import PushPredictor
-from mem_maniskill.envs.config import ShelfGeometry, WristCamera
-from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.envs.pushing import PushConfig, entry_headings, swept_volume
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import Push
-from mem_maniskill.planning.views import fixed_views
 from mem_maniskill.planning.vig import VIGConfig, vig
 
 

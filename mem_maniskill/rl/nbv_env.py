@@ -28,11 +28,11 @@ from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.shelf_env import MEMShelfEnv
+from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import ViewSpace
 from mem_maniskill.registration import MAX_EPISODE_STEPS
 from mem_maniskill.rl.observation import (
     History,

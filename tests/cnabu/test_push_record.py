@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from mem_maniskill.cnabu.data import PushRecord, SceneRecord, read_shard, write_shard
-from mem_maniskill.envs.config import ShelfGeometry
 from mem_maniskill.envs.pushing import PushConfig, swept_volume
+from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.grid import GridSpec
 
 GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))

@@ -12,6 +12,7 @@ from mem_maniskill.cnabu.inference import (
     load_push_predictor,
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse
 from mem_maniskill.mapping.grid import GridSpec
@@ -19,7 +20,6 @@ from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.mapping.swept import SweptVolume
-from mem_maniskill.planning.views import view_sequence
 
 
 def test_shipped_weights_load_and_are_small():

@@ -8,13 +8,13 @@ import torch
 
 from mem_maniskill.envs.catalogue import IGNORE_LABEL, NUM_CLASSES
 from mem_maniskill.envs.kinematics import ik_seeds, ur5_kinematics
-from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse, update
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import view_sequence
 
 
 def _dilate(mask, r=1):

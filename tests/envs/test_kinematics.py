@@ -8,8 +8,9 @@ import torch
 
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.kinematics import ur5_kinematics
-from mem_maniskill.envs.motion import MotionConfig, MotionPlanner, look_at_pose
+from mem_maniskill.envs.motion import MotionConfig, MotionPlanner
 from mem_maniskill.envs.ur5 import CAMERA_LINK, PUSH_TIP
+from mem_maniskill.geometry.camera import look_at_pose
 
 
 @pytest.mark.parametrize("end_link", [CAMERA_LINK, PUSH_TIP])

@@ -6,8 +6,10 @@ from dataclasses import replace
 import pytest
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry, WristCamera
-from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.loop import (
@@ -19,7 +21,6 @@ from mem_maniskill.planning.loop import (
 )
 from mem_maniskill.planning.proposers import two_step_values
 from mem_maniskill.planning.selector import SelectorConfig
-from mem_maniskill.planning.views import fixed_views
 from mem_maniskill.planning.vig import VIGConfig, vig, visibility
 
 SEED = 200003

@@ -2,8 +2,8 @@
 
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
-from mem_maniskill.envs.motion import look_at_pose
+from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.vig import VIGConfig, entropy, vig, vig_reference
 
@@ -62,7 +62,7 @@ def test_batched_matches_reference_and_batches_over_maps():
 
 
 def test_views_of_the_fixed_set_look_into_the_shelf():
-    from mem_maniskill.planning.views import fixed_views
+    from mem_maniskill.geometry.views import fixed_views
 
     pos, tgt = fixed_views(ShelfGeometry())
     g = vig(torch.full((1, *GRID.shape), 0.5), look_at_pose(pos[::60], tgt[::60]), GRID, CFG)

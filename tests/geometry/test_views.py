@@ -3,8 +3,14 @@
 import pytest
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
-from mem_maniskill.planning.views import RandomViewProposer, ViewSpace, fixed_views, spread_order
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.geometry.views import (
+    RandomViewProposer,
+    ViewSpace,
+    fixed_views,
+    random_views,
+    spread_order,
+)
 
 SHELF = ShelfGeometry()
 
@@ -43,3 +49,12 @@ def test_fixed_set_has_300_views_in_front_looking_in():
     first = torch.cat([pos, tgt], -1)[order[:10]]
     d = torch.cdist(first, first) + 10 * torch.eye(10)
     assert float(d.min()) > 0.2
+
+
+def test_random_views_are_the_seeded_actions_in_world_coordinates():
+    stream = random_views(SHELF, 7)
+    actions = RandomViewProposer(7).propose(3)
+    pos, tgt = ViewSpace().to_world(actions, SHELF)
+    for i in range(3):
+        p, t = next(stream)
+        assert torch.equal(p, pos[i]) and torch.equal(t, tgt[i])

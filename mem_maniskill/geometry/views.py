@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mem_maniskill.envs.config import ShelfGeometry
+from mem_maniskill.geometry.shelf import ShelfGeometry
 
 
 @dataclass
@@ -126,6 +126,16 @@ class RandomViewProposer:
         return torch.rand(batch_size, 6, generator=self.gen) * 2 - 1
 
 
+def random_views(
+    shelf: ShelfGeometry, seed: int, space: ViewSpace | None = None
+) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+    """Endless camera (position [3], target [3]) pairs of uniform random actions (seeded)."""
+    space, proposer = space or ViewSpace(), RandomViewProposer(seed)
+    while True:
+        p, t = space.to_world(proposer.propose(), shelf)
+        yield p[0], t[0]
+
+
 def view_sequence(
     kind: str, shelf: ShelfGeometry, seed: int
 ) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
@@ -135,9 +145,6 @@ def view_sequence(
         for i in spread_order(pos, tgt):
             yield pos[i], tgt[i]
     elif kind == "random":
-        space, proposer = ViewSpace(), RandomViewProposer(seed)
-        while True:
-            p, t = space.to_world(proposer.propose(), shelf)
-            yield p[0], t[0]
+        yield from random_views(shelf, seed)
     else:
         raise ValueError(f"views={kind!r}: allowed 'fixed', 'random'")

@@ -1,0 +1,2 @@
+"""Simulator-free geometry shared by the envs, CNABU and planning layers: the shelf frame,
+camera look-at poses, the view action space and the fixed view set."""
