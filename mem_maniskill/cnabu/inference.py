@@ -12,8 +12,8 @@ from pathlib import Path
 
 import torch
 
+from mem_maniskill.cnabu.checkpoint import load_checkpoint
 from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
-from mem_maniskill.cnabu.train import load_checkpoint
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, update
 from mem_maniskill.mapping.grid import GridSpec

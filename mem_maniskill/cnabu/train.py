@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import random
 import time
 from dataclasses import asdict, dataclass
@@ -24,17 +23,16 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
+from mem_maniskill.cnabu.checkpoint import load_checkpoint, save_checkpoint, slim_checkpoint
 from mem_maniskill.cnabu.data import SceneDataset, SceneRecord
+from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
 from mem_maniskill.cnabu.losses import beta_loss, dirichlet_loss
 from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, update
-from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.push_prior import rigid_push
-
-CHECKPOINT_VERSION = 1
 
 
 @dataclass
@@ -234,8 +232,6 @@ class PushTask:
     model_key = "push_model"
 
     def __init__(self, cfg: TrainConfig, train_set: SceneDataset, val_set: SceneDataset):
-        from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
-
         self.cfg, self.grid = cfg, train_set.grid
         updater = (
             load_observation_updater(cfg.obs_weights)
@@ -339,23 +335,6 @@ def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, model: torch.nn.Module
     opt.step()
 
 
-def save_checkpoint(
-    path: Path, kind: str, model: torch.nn.Module, grid: GridSpec, extra: dict
-) -> None:
-    """Atomic checkpoint with everything needed to rebuild and check the model."""
-    data = {
-        "version": CHECKPOINT_VERSION,
-        "kind": kind,
-        "net": asdict(model.cfg),
-        "grid": {k: v.tolist() for k, v in grid.to_dict().items()},
-        "model": model.state_dict(),
-        **extra,
-    }
-    tmp = path.with_suffix(".tmp")
-    torch.save(data, tmp)
-    os.replace(tmp, path)
-
-
 def train(cfg: TrainConfig) -> dict:
     """Train; writes OUT/last.pt, OUT/best.pt, OUT/history.json and TensorBoard logs."""
     from torch.utils.tensorboard import SummaryWriter
@@ -439,48 +418,6 @@ def train(cfg: TrainConfig) -> dict:
     writer.close()
     slim_checkpoint(out / "best.pt", out / "weights.pt")
     return {"history": history, "best_val": best, "out": str(out)}
-
-
-def slim_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> None:
-    """Copy a checkpoint without optimizer/RNG state, weights in float16: what ships."""
-    ck = load_checkpoint(src)
-    keep = {
-        k: ck[k] for k in ("version", "kind", "net", "grid", "epoch", "history", "train_config")
-    }
-    keep["model"] = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
-    tmp = Path(dst).with_suffix(".tmp")
-    torch.save(keep, tmp)
-    os.replace(tmp, dst)
-
-
-def load_checkpoint(
-    path: str | os.PathLike,
-    grid: GridSpec | None = None,
-    num_classes: int | None = None,
-    kind: str | None = None,
-) -> dict:
-    """Read a CNABU checkpoint, checking its version, kind, grid and class count when given."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"CNABU checkpoint {path} not found")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as e:  # torch raises several types for corrupt files
-        raise ValueError(
-            f"{path}: not a readable CNABU checkpoint ({type(e).__name__}: {e})"
-        ) from e
-    if not isinstance(ck, dict) or ck.get("version") != CHECKPOINT_VERSION or "model" not in ck:
-        raise ValueError(f"{path}: not a CNABU checkpoint of version {CHECKPOINT_VERSION}")
-    if kind is not None and ck.get("kind") != kind:
-        raise ValueError(f"{path}: a {ck.get('kind')!r} checkpoint, expected {kind!r}")
-    ck_grid = GridSpec.from_dict(ck["grid"])
-    if grid is not None and ck_grid != grid:
-        raise ValueError(f"{path}: checkpoint grid {ck_grid} does not match {grid}")
-    if num_classes is not None and ck["net"]["num_classes"] != num_classes:
-        raise ValueError(
-            f"{path}: checkpoint has {ck['net']['num_classes']} classes, data has {num_classes}"
-        )
-    return ck
 
 
 def _jsonable(cfg: TrainConfig) -> dict:

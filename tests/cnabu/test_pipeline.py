@@ -7,10 +7,11 @@ import random
 import pytest
 import torch
 
+from mem_maniskill.cnabu.checkpoint import load_checkpoint
 from mem_maniskill.cnabu.data import SceneDataset
 from mem_maniskill.cnabu.generate import GenerateConfig, generate
 from mem_maniskill.cnabu.inference import load_observation_updater
-from mem_maniskill.cnabu.train import TrainConfig, load_checkpoint, train, view_order
+from mem_maniskill.cnabu.train import TrainConfig, train, view_order
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
