@@ -32,7 +32,6 @@ from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
 from mem_maniskill.geometry.views import RandomViewProposer, ViewSpace, fixed_views
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.parallel import connect_ray, unordered_map
 
@@ -144,7 +143,7 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     u = env.unwrapped
     env.reset(seed=seed)
     grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = u.scene_ground_truth(grid)
     occ, free, sem, actions = [], [], [], []
     for action, ev in observed_views(u, seed, cfg, grid):
         occ.append(ev.occupied[0].numpy())
@@ -193,7 +192,7 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
         if not plan.feasible:
             continue
         res = u.execute_push(start, d, length)[0]
-        after = ground_truth(Primitives(**u.object_primitives()), grid)
+        after = u.scene_ground_truth(grid)
         return PushRecord(
             res.swept,
             after.occupancy.numpy(),

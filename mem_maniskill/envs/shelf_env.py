@@ -25,6 +25,8 @@ from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_pu
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
 from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
 from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
 from mem_maniskill.registration import MAX_EPISODE_STEPS
 
 CAMERA = WRIST_CAMERA
@@ -334,6 +336,10 @@ class MEMShelfEnv(BaseEnv):
             "label": torch.tensor([r[1] for r in rows], device=dev),
             "instance": torch.tensor([r[0] + 1 for r in rows], device=dev),
         }
+
+    def scene_ground_truth(self, grid: GridSpec, env_index: int = 0) -> GroundTruth:
+        """Ground-truth maps of one env's current scene on `grid` (its object parts rasterised)."""
+        return ground_truth(Primitives(**self.object_primitives(env_index)), grid)
 
     def scene_objects(self, env_index: int = 0) -> list[dict]:
         """Each object of one env: class name and id, position (m), yaw (rad), size (m, the

@@ -20,7 +20,6 @@ from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 
 
@@ -75,7 +74,7 @@ def eval_belief(cfg: EvalBeliefConfig) -> dict:
         updaters = {"classical": ClassicalUpdater(grid), "cnabu": cnabu}
         beliefs = {n: Belief.prior(grid, NUM_CLASSES, device=cfg.device) for n in cfg.updater}
         times = {n: 0.0 for n in cfg.updater}
-        gt = ground_truth(Primitives(**u.object_primitives()), grid)
+        gt = u.scene_ground_truth(grid)
         done = 0
         for _, ev in observed_views(u, seed, gen, grid, cfg.device):
             for n in cfg.updater:

@@ -27,7 +27,6 @@ from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
 
@@ -79,7 +78,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     else:
         grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
         updater = ClassicalUpdater(grid)
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = u.scene_ground_truth(grid)
     belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
     fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
     candidates = view_sequence(cfg.views, u.task_config.shelf, cfg.seed)

@@ -33,7 +33,6 @@ from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
@@ -226,7 +225,7 @@ class _Episode:
         self.displacement = 0.0
 
     def ground_truth(self):
-        return ground_truth(Primitives(**self.u.object_primitives()), self.grid)
+        return self.u.scene_ground_truth(self.grid)
 
     def pick_view(self) -> tuple[ViewCandidate | None, int]:
         tries = 0

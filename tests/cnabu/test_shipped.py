@@ -16,7 +16,6 @@ from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.mapping.swept import SweptVolume
@@ -61,7 +60,7 @@ def test_cnabu_beats_classical_occupancy_on_a_real_scene(shelf_env):
     cnabu = load_observation_updater()
     grid = cnabu.grid
     classical = ClassicalUpdater(grid)
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = u.scene_ground_truth(grid)
     beliefs = {"c": Belief.prior(grid, NUM_CLASSES), "n": Belief.prior(grid, NUM_CLASSES)}
     views = view_sequence("fixed", u.task_config.shelf, 0)
     fused = 0

@@ -13,7 +13,6 @@ from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse, update
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.observation import Observation
 
 
@@ -55,7 +54,7 @@ def test_fused_views_land_on_ground_truth(shelf_env):
     u = shelf_env.unwrapped
     shelf_env.reset(seed=3)
     grid = GridSpec.preset("coarse", u.task_config.shelf.interior_min)
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = u.scene_ground_truth(grid)
     belief = Belief.prior(grid, NUM_CLASSES)
     views = view_sequence("fixed", u.task_config.shelf, 3)
     occupied_ever = torch.zeros_like(gt.occupancy)
