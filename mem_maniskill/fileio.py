@@ -9,19 +9,29 @@ import math
 import os
 import types
 import typing
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 
-def write_text_atomic(path: str | os.PathLike, text: str) -> None:
-    """Write `text` to a temporary file, then rename it over `path`: a reader never sees a
-    half-written file, and a crash leaves the previous version."""
+def save_atomic(path: str | os.PathLike, save: Callable[[Path], object]) -> None:
+    """Write a file through `save(tmp)` into a temporary file beside `path`, then rename it
+    over `path`: a reader never sees a half-written file, and a crash leaves the previous
+    version. The temporary name keeps the suffix (savers such as `np.savez` and SB3's `save`
+    append theirs otherwise) and holds the process id (parallel workers never share it)."""
     path = Path(path)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
+    try:
+        save(tmp)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | os.PathLike, text: str) -> None:
+    """`text` written atomically (`save_atomic`)."""
+    save_atomic(path, lambda tmp: tmp.write_text(text))
 
 
 LOCK_NAME = ".lock"

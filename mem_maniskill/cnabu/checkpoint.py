@@ -9,6 +9,7 @@ from pathlib import Path
 
 import torch
 
+from mem_maniskill.fileio import save_atomic
 from mem_maniskill.mapping.grid import GridSpec
 
 CHECKPOINT_VERSION = 1
@@ -26,9 +27,7 @@ def save_checkpoint(
         "model": model.state_dict(),
         **extra,
     }
-    tmp = path.with_suffix(".tmp")
-    torch.save(data, tmp)
-    os.replace(tmp, path)
+    save_atomic(path, lambda tmp: torch.save(data, tmp))
 
 
 def slim_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> None:
@@ -38,9 +37,7 @@ def slim_checkpoint(src: str | os.PathLike, dst: str | os.PathLike) -> None:
         k: ck[k] for k in ("version", "kind", "net", "grid", "epoch", "history", "train_config")
     }
     keep["model"] = {k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()}
-    tmp = Path(dst).with_suffix(".tmp")
-    torch.save(keep, tmp)
-    os.replace(tmp, dst)
+    save_atomic(dst, lambda tmp: torch.save(keep, tmp))
 
 
 def load_checkpoint(

@@ -24,7 +24,7 @@ import h5py
 import numpy as np
 import torch
 
-from mem_maniskill.fileio import write_json_atomic
+from mem_maniskill.fileio import save_atomic, write_json_atomic
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.swept import SweptVolume
@@ -72,8 +72,11 @@ class SceneRecord:
 
 
 def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
-    """Write scenes to `path` atomically (temporary file, then rename)."""
-    tmp = path.with_suffix(".h5.tmp")
+    """Write scenes to `path` atomically (`save_atomic`)."""
+    save_atomic(path, lambda tmp: _write_h5(tmp, records, grid))
+
+
+def _write_h5(tmp: Path, records: list[SceneRecord], grid: GridSpec) -> None:
     with h5py.File(tmp, "w") as f:
         f.attrs["format_version"] = FORMAT_VERSION
         for k, v in grid.to_dict().items():
@@ -102,7 +105,6 @@ def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
                     "gt_semantics_after", data=r.push.gt_semantics_after.astype(np.uint8), **opts
                 )
                 p.create_dataset("displacement", data=r.push.displacement.astype(np.float32))
-    os.replace(tmp, path)
 
 
 def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:

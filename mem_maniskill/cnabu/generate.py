@@ -30,9 +30,8 @@ from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
 from mem_maniskill.geometry.views import RandomViewProposer, ViewSpace, fixed_views
-from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
+from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.parallel import connect_ray, unordered_map
 
 
@@ -134,7 +133,7 @@ def observed_views(
             return
         if u.move_camera(position[None], target[None])[0].feasible:
             done += 1
-            yield action, fuse(Observation.from_frame(u.camera_frame(), device), grid, fusion)
+            yield action, u.observe(grid, fusion, device)
 
 
 def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
@@ -185,11 +184,7 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
         d = fan_direction(rng.uniform(*FAN_DEG))
         start = start_behind(o, d)
         length = rng.uniform(0.05, 0.25)
-        try:
-            plan = u.plan_push(start, d, length)
-        except ValueError:
-            continue
-        if not plan.feasible:
+        if not u.push_feasible(start, d, length):
             continue
         res = u.execute_push(start, d, length)[0]
         after = u.scene_ground_truth(grid)

@@ -8,7 +8,9 @@ given checkpoint; a missing or corrupt file raises a clear error, and the classi
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -68,6 +70,37 @@ class CNABUUpdater:
                 evidence.semantic.to(self.device),
             ),
         )
+
+
+@dataclass
+class ViewOutcome:
+    """What one view step did: the planned move (`ArmMove`), its evidence (None when the
+    move was infeasible and nothing was observed) and the belief after it."""
+
+    move: Any
+    evidence: Evidence | None
+    belief: Belief
+
+
+def view_update(
+    u,
+    updater: ClassicalUpdater | CNABUUpdater,
+    belief: Belief,
+    position: torch.Tensor,
+    target: torch.Tensor,
+    fusion: FusionConfig,
+    device: str = "cpu",
+    on_waypoint=None,
+    step_env=None,
+) -> ViewOutcome:
+    """One view step of a mapping loop on env `u` (unwrapped `MEMShelfEnv`): move the camera to
+    look from `position` [3] at `target` [3] and, if the move was feasible, fuse the frame and
+    update `belief`."""
+    move = u.move_camera(position[None], target[None], on_waypoint=on_waypoint, step_env=step_env)
+    if not move[0].feasible:
+        return ViewOutcome(move[0], None, belief)
+    evidence = u.observe(updater.grid, fusion, device)
+    return ViewOutcome(move[0], evidence, updater.update(belief, evidence))
 
 
 def _load(path: str | os.PathLike | None, kind: str, cls):

@@ -1,7 +1,8 @@
 """Configuration of the MEM shelf task: geometry, scene distribution, camera, seed splits.
 
-The defaults are DESIGN.md section 4; `tasks/shelf.yaml` is the task spec users edit and is
-loaded with `ShelfTaskConfig.from_yaml`. Every number of the world is a field here.
+The defaults are the benchmark's world (docs/architecture.md); `tasks/shelf.yaml` is the task
+spec users edit and is loaded with `ShelfTaskConfig.from_yaml`. Every number of the world is a
+field here.
 """
 
 from __future__ import annotations
@@ -21,7 +22,8 @@ from mem_maniskill.resources import data_dir
 
 @dataclass
 class SceneDistribution:
-    """How cluttered scenes are drawn (DESIGN.md section 4)."""
+    """How cluttered scenes are drawn: 15-30 objects covering 35-40 % of the board, large
+    ones biased to the front."""
 
     min_objects: int = 15
     max_objects: int = 30

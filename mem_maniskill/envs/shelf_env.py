@@ -25,8 +25,10 @@ from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_pu
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
 from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
 from mem_maniskill.geometry.camera import look_at_pose
+from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
+from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.registration import MAX_EPISODE_STEPS
 
 CAMERA = WRIST_CAMERA
@@ -69,7 +71,8 @@ class MEMShelfEnv(BaseEnv):
     camera move. `env.step` applies the robot's joint controller as in any ManiSkill task.
     Observations: rgb, depth and segmentation of `wrist_camera` with its intrinsics and
     extrinsics; `camera_frame()` returns them in the mapping layer's contract (metric depth,
-    semantic class ids, OpenCV camera-to-world). Ground truth: `object_primitives()`.
+    semantic class ids, OpenCV camera-to-world), `observe(grid, fusion)` fused on a grid.
+    Ground truth: `object_primitives()`, on a grid `scene_ground_truth(grid)`.
 
     **Randomizations:**
     - per environment and seed (ManiSkill's batched episode RNG): which objects, how many
@@ -380,6 +383,13 @@ class MEMShelfEnv(BaseEnv):
         return CollisionWorld.concat([self._static_world, objects])
 
     # ------------------------------------------------------------------ camera
+    def observe(
+        self, grid: GridSpec, fusion: FusionConfig, device: str = "cpu", obs: dict | None = None
+    ) -> Evidence:
+        """The evidence of the wrist camera's current frame (`camera_frame`) fused on `grid`:
+        what one view adds to the belief."""
+        return fuse(Observation.from_frame(self.camera_frame(obs), device), grid, fusion)
+
     def camera_frame(self, obs: dict | None = None) -> dict[str, torch.Tensor]:
         """Wrist camera frame in the mapping contract: depth [B,H,W] m, labels [B,H,W] class ids
         (-1 robot), instances [B,H,W], intrinsics [B,3,3], cam_to_world [B,4,4] (OpenCV), rgb
@@ -495,6 +505,16 @@ class MEMShelfEnv(BaseEnv):
             self.home_qpos()[0],
             roll,
         )
+
+    def push_feasible(
+        self, start, direction, length: float, env_index: int = 0, roll: int = 0
+    ) -> bool:
+        """Whether `plan_push` finds the push feasible; a push it rejects as invalid input
+        (ValueError: off the board, a zero direction, a length out of range) is infeasible."""
+        try:
+            return self.plan_push(start, direction, length, env_index, roll).feasible
+        except ValueError:
+            return False
 
     def execute_push(
         self,

@@ -12,7 +12,6 @@ import hashlib
 import importlib.metadata
 import math
 import os
-import tempfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from mani_skill.agents.registration import register_agent
 from mani_skill.sensors.camera import CameraConfig
 
 from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.fileio import write_text_atomic
 from mem_maniskill.resources import asset_path
 
 ARM_JOINTS = (
@@ -94,10 +94,7 @@ def ur5_urdf_path() -> str:
     cache.mkdir(parents=True, exist_ok=True)
     path = cache / f"ur5_mem_{digest}.urdf"
     if not path.exists():
-        fd, tmp = tempfile.mkstemp(dir=cache, suffix=".urdf")
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
+        write_text_atomic(path, text)
     return str(path)
 
 

@@ -12,7 +12,7 @@ import imageio.v2 as imageio
 import numpy as np
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater, view_update
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.visualize import (
@@ -25,10 +25,9 @@ from mem_maniskill.eval.visualize import (
 from mem_maniskill.fileio import config_json, write_json_atomic
 from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
 
 
 @dataclass
@@ -98,13 +97,10 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     for step in tqdm(range(cfg.steps), desc=f"demo seed {cfg.seed}", unit="view"):
         position, target = next(candidates)
         t0 = time.perf_counter()
-        move = u.move_camera(
-            position[None], target[None], on_waypoint=record if cfg.video else None
-        )[0]
-        if move.feasible:
-            frame = u.camera_frame()
-            evidence = fuse(Observation.from_frame(frame, cfg.device), grid, fusion)
-            belief = updater.update(belief, evidence)
+        done = view_update(
+            u, updater, belief, position, target, fusion, cfg.device, record if cfg.video else None
+        )
+        move, belief = done.move, done.belief
         m = map_metrics(belief, gt)
         steps.append(
             {

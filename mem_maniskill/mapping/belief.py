@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from mem_maniskill.fileio import save_atomic
 from mem_maniskill.mapping.grid import GridSpec
 
 PRIOR_VARIANCE = 1.0 / 12.0
@@ -88,12 +89,12 @@ class Belief:
 
     def save_npz(self, path: str | os.PathLike, grid: GridSpec) -> None:
         """Write `alpha`, `beta`, `lam` and the grid spec; atomic (tmp file + rename)."""
-        save_npz_atomic(
+        arrays = {"alpha": self.alpha, "beta": self.beta, "lam": self.lam}
+        save_atomic(
             path,
-            alpha=self.alpha.cpu().numpy(),
-            beta=self.beta.cpu().numpy(),
-            lam=self.lam.cpu().numpy(),
-            **grid.to_dict(),
+            lambda tmp: np.savez_compressed(
+                tmp, **{k: v.cpu().numpy() for k, v in arrays.items()}, **grid.to_dict()
+            ),
         )
 
     @classmethod
@@ -116,11 +117,3 @@ class Belief:
                 f"{path}: alpha shape {tuple(belief.alpha.shape)} != grid {grid.shape}"
             )
         return belief, grid
-
-
-def save_npz_atomic(path: str | os.PathLike, **arrays: np.ndarray) -> None:
-    """np.savez_compressed to a temporary file, then rename, so readers never see half a file."""
-    path = os.fspath(path)
-    tmp = path + ".tmp.npz"
-    np.savez_compressed(tmp, **arrays)
-    os.replace(tmp, path)

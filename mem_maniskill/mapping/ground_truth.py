@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from mem_maniskill.mapping.belief import save_npz_atomic
+from mem_maniskill.fileio import save_atomic
 from mem_maniskill.mapping.grid import GridSpec
 
 BOX, CYLINDER = 0, 1
@@ -48,12 +48,16 @@ class GroundTruth:
 
     def save_npz(self, path: str | os.PathLike, grid: GridSpec) -> None:
         """Write `occupancy`, `semantics`, `instances` and the grid spec, atomically."""
-        save_npz_atomic(
+        arrays = {
+            "occupancy": self.occupancy,
+            "semantics": self.semantics,
+            "instances": self.instances,
+        }
+        save_atomic(
             path,
-            occupancy=self.occupancy.cpu().numpy(),
-            semantics=self.semantics.cpu().numpy(),
-            instances=self.instances.cpu().numpy(),
-            **grid.to_dict(),
+            lambda tmp: np.savez_compressed(
+                tmp, **{k: v.cpu().numpy() for k, v in arrays.items()}, **grid.to_dict()
+            ),
         )
 
 

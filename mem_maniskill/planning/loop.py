@@ -26,15 +26,15 @@ from mem_maniskill.cnabu.inference import (
     PushPredictor,
     load_observation_updater,
     load_push_predictor,
+    view_update,
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import POMDPViews, RandomViews, ViewCandidate
 from mem_maniskill.planning.pushes import Push, PushSampler, RandomPushConfig, RandomPushSampler
@@ -239,21 +239,25 @@ class _Episode:
 
     def sample_pushes(self) -> list[Push]:
         def feasible(p: Push) -> bool:
-            try:
-                return self.u.plan_push(p.start, p.direction, p.length).feasible
-            except ValueError:
-                return False
+            return self.u.push_feasible(p.start, p.direction, p.length)
 
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 
     def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
-        self.u.move_camera(
-            view.position[None], view.target[None], on_waypoint=on_waypoint, step_env=self.env
+        done = view_update(
+            self.u,
+            self.updater,
+            self.belief,
+            view.position,
+            view.target,
+            self.fusion,
+            self.cfg.device,
+            on_waypoint,
+            self.env,
         )
-        frame = self.u.camera_frame()
-        evidence = fuse(Observation.from_frame(frame, self.cfg.device), self.grid, self.fusion)
-        self.belief = self.updater.update(self.belief, evidence)
-        self.views.observed(view, evidence)
+        self.belief = done.belief
+        if done.evidence is not None:
+            self.views.observed(view, done.evidence)
         if view.index is not None:
             self.visited.add(view.index)
 

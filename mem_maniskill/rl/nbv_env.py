@@ -30,9 +30,8 @@ from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.shelf_env import MEMShelfEnv
 from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import Evidence, FusionConfig, fuse
-from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
-from mem_maniskill.mapping.observation import Observation
+from mem_maniskill.mapping.fusion import Evidence, FusionConfig
+from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.registration import MAX_EPISODE_STEPS
 from mem_maniskill.rl.observation import (
     History,
@@ -149,9 +148,9 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         self._reward = torch.zeros(n, device=self.device)
         self._feasible = torch.ones(n, dtype=torch.bool, device=self.device)
 
-    def _settle(self, steps: int) -> None:
+    def _settle(self, env_idx: torch.Tensor, steps: int) -> None:
         """Physics settling moves the objects: the episode's caches start after it."""
-        super()._settle(steps)
+        super()._settle(env_idx, steps)
         self._worlds.clear()
         self._truths.clear()
         self._quality = None
@@ -166,8 +165,7 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         """Each env's exact occupancy and semantics on the belief's grid (once per episode)."""
         for i in range(self.num_envs):
             if i not in self._truths:
-                prims = Primitives(**self.object_primitives(i))
-                self._truths[i] = ground_truth(prims, self.grid)
+                self._truths[i] = self.scene_ground_truth(self.grid, i)
         return [self._truths[i] for i in range(self.num_envs)]
 
     # ------------------------------------------------------------------ step
@@ -179,8 +177,8 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         position, target = self.nbv.view_space.to_world(a.cpu(), self.task_config.shelf)
         moves = self.move_camera(position, target)
         feasible = torch.tensor([m.feasible for m in moves], device=self.device)
-        frame = self.camera_frame(super().get_obs(unflattened=True))
-        evidence = fuse(Observation.from_frame(frame, self.device), self.grid, self._fusion)
+        obs = super().get_obs(unflattened=True)
+        evidence = self.observe(self.grid, self._fusion, self.device, obs)
         evidence = Evidence(
             evidence.occupied & feasible[:, None, None, None],
             evidence.free & feasible[:, None, None, None],

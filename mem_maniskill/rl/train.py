@@ -17,7 +17,6 @@ import dataclasses
 import hashlib
 import inspect
 import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,7 +31,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 from tqdm import tqdm
 
 from mem_maniskill.envs.config import ShelfTaskConfig, tasks_dir
-from mem_maniskill.fileio import write_json_atomic
+from mem_maniskill.fileio import save_atomic, write_json_atomic
 from mem_maniskill.rl.nbv_env import ENV_ID
 from mem_maniskill.rl.observation import REWARDS
 from mem_maniskill.rl.policy import NBVExtractor, load_sac
@@ -243,7 +242,7 @@ class _Progress(BaseCallback):
             self.logger.record(f"eval/{k}", r[k])
         if score > self.best:
             self.best = score
-            _save_atomic(self.model.save, self.cfg.out / "best_model.zip")
+            save_atomic(self.cfg.out / "best_model.zip", self.model.save)
             entry["best"] = True
         self.curve.append(entry)
         write_json_atomic(self.curve_path, self.curve)
@@ -252,16 +251,10 @@ class _Progress(BaseCallback):
     def checkpoint(self) -> None:
         self.last_ckpt = self.num_timesteps
         self.ckpt.mkdir(parents=True, exist_ok=True)
-        _save_atomic(self.model.save, self.ckpt / "model.zip")
-        _save_atomic(self.model.save_replay_buffer, self.ckpt / "replay_buffer.pkl")
+        save_atomic(self.ckpt / "model.zip", self.model.save)
+        save_atomic(self.ckpt / "replay_buffer.pkl", self.model.save_replay_buffer)
         state = {"num_timesteps": self.num_timesteps, "fingerprint": self.fingerprint}
         write_json_atomic(self.ckpt / "state.json", state)
-
-
-def _save_atomic(save, path: Path) -> None:
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    save(tmp)
-    os.replace(tmp, path)
 
 
 def _fingerprint(hp: Hyperparams) -> str:
