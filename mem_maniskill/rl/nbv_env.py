@@ -169,6 +169,11 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         return [self._truths[i] for i in range(self.num_envs)]
 
     # ------------------------------------------------------------------ step
+    def _drive(self, qpos: torch.Tensor, step_env: gym.Env | None) -> None:
+        """A view's control steps run inside one NBV step (this env's `step` takes a view
+        action): the joint targets go to the controller and physics directly."""
+        super()._step_action(qpos)
+
     def _step_action(self, action) -> torch.Tensor:
         """Plan and execute the views, render, fuse, update the belief, score the step."""
         a = torch.as_tensor(action, dtype=torch.float32, device=self.device).reshape(-1, 6)
