@@ -12,7 +12,7 @@ import imageio.v2 as imageio
 import numpy as np
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater, view_update
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.visualize import (
@@ -23,13 +23,11 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.fusion import FusionConfig, fuse
+from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
-from mem_maniskill.planning.views import view_sequence
 
 
 @dataclass
@@ -79,7 +77,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     else:
         grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
         updater = ClassicalUpdater(grid)
-    gt = ground_truth(Primitives(**u.object_primitives()), grid)
+    gt = u.scene_ground_truth(grid)
     belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
     fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
     candidates = view_sequence(cfg.views, u.task_config.shelf, cfg.seed)
@@ -99,13 +97,10 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
     for step in tqdm(range(cfg.steps), desc=f"demo seed {cfg.seed}", unit="view"):
         position, target = next(candidates)
         t0 = time.perf_counter()
-        move = u.move_camera(
-            position[None], target[None], on_waypoint=record if cfg.video else None
-        )[0]
-        if move.feasible:
-            frame = u.camera_frame()
-            evidence = fuse(Observation.from_frame(frame, cfg.device), grid, fusion)
-            belief = updater.update(belief, evidence)
+        done = view_update(
+            u, updater, belief, position, target, fusion, cfg.device, record if cfg.video else None
+        )
+        move, belief = done.move, done.belief
         m = map_metrics(belief, gt)
         steps.append(
             {
