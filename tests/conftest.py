@@ -21,23 +21,9 @@ def shelf_env():
 def nbv_policy(tmp_path_factory):
     """An untrained SAC policy of the NBV observation/action spaces (the network the RL
     methods load, before training), saved as a policy file."""
-    import gymnasium as gym
-    from stable_baselines3 import SAC
+    from mem_maniskill.rl.policy import untrained_sac
 
-    from mem_maniskill.rl.observation import observation_space as nbv_space
-    from mem_maniskill.rl.policy import NBVExtractor
-
-    class Spaces(gym.Env):
-        observation_space = nbv_space((80, 40), 4)
-        action_space = gym.spaces.Box(-1.0, 1.0, (6,), dtype="float32")
-
-    model = SAC(
-        "MultiInputPolicy",
-        Spaces(),
-        buffer_size=10,
-        policy_kwargs=dict(features_extractor_class=NBVExtractor, share_features_extractor=True),
-        seed=0,
-    )
+    model = untrained_sac(10, seed=0)
     path = tmp_path_factory.mktemp("nbv") / "policy.zip"
     model.save(path)
     return path

@@ -64,26 +64,12 @@ def _env_rate(num_envs: int, steps: int, queue) -> None:
 
 def sac_updates(gradient_steps: int = 50, batch_size: int = 256) -> dict:
     """Time SAC gradient steps on CUDA on a replay buffer of random NBV observations."""
-    import gymnasium as gym
     import numpy as np
-    from stable_baselines3 import SAC
     from stable_baselines3.common.logger import configure
 
-    from mem_maniskill.rl.observation import observation_space
-    from mem_maniskill.rl.policy import NBVExtractor
+    from mem_maniskill.rl.policy import untrained_sac
 
-    class Spaces(gym.Env):
-        observation_space = observation_space((80, 40), 4)
-        action_space = gym.spaces.Box(-1.0, 1.0, (6,), dtype="float32")
-
-    model = SAC(
-        "MultiInputPolicy",
-        Spaces(),
-        buffer_size=2000,
-        batch_size=batch_size,
-        policy_kwargs=dict(features_extractor_class=NBVExtractor, share_features_extractor=True),
-        device="cuda",
-    )
+    model = untrained_sac(2000, batch_size=batch_size, device="cuda")
     model.set_logger(configure(None, []))
     space = model.observation_space
     for _ in range(1000):

@@ -18,6 +18,8 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from mem_maniskill.rl.observation import observation_space
+
 
 def _conv_encoder(channels: int) -> nn.Sequential:
     layers: list[nn.Module] = []
@@ -41,6 +43,24 @@ class NBVExtractor(BaseFeaturesExtractor):
         # SB3 has already scaled the uint8 maps to [0, 1].
         parts = [self.enriched(obs["enriched"]), self.heights(obs["heights"])]
         return self.project(torch.cat(parts + [self.actions(obs["actions"])], dim=1))
+
+
+def untrained_sac(buffer_size: int, seed: int | None = None, **kwargs) -> SAC:
+    """A SAC agent with the NBV extractor on the NBV observation/action spaces of the coarse
+    grid, without an env (for GPU timing and for tests that need a policy file)."""
+
+    class Spaces(gym.Env):
+        observation_space = observation_space((80, 40), 4)
+        action_space = gym.spaces.Box(-1.0, 1.0, (6,), dtype="float32")
+
+    return SAC(
+        "MultiInputPolicy",
+        Spaces(),
+        buffer_size=buffer_size,
+        policy_kwargs=dict(features_extractor_class=NBVExtractor, share_features_extractor=True),
+        seed=seed,
+        **kwargs,
+    )
 
 
 def check_observation_space(model_space: gym.Space, expected: gym.Space, path: Path) -> None:
