@@ -43,8 +43,9 @@ from mem_maniskill.planning.pushes import Push
 class EvalRevealConfig:
     """`mem eval-reveal`: the hidden fraction after privileged pushes (or replayed ones)."""
 
-    seeds: str = "200000,200001,200004,200008,200009,200010,200014,200015"
-    """Scenes, 'A-B' inclusive or 'A,B,C' (default: the occlusion-heavy half of 200000-15)."""
+    seeds: str = "200013,200018,200020,200022,200030,200034"
+    """Scenes, 'A-B' inclusive or 'A,B,C' (default: the quick benchmark's hard test scenes,
+    tasks/benchmark/quick.yaml)."""
     objects: int = 6
     """Front-most objects (smallest y) pushed."""
     directions_deg: tuple[float, ...] = (
