@@ -5,9 +5,11 @@ from dataclasses import replace
 
 import pytest
 
+from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.hardness import hard_seeds
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
 from mem_maniskill.eval.report import paper_values
+from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.suite import (
     EpisodeKey,
     Suite,
@@ -120,6 +122,7 @@ def test_benchmark_scenes_are_the_first_hard_test_seeds():
     paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
     quick = EvalPlanningConfig(suite="tasks/benchmark/quick.yaml").resolve()
     assert list(quick.seeds) == list(paper.seeds[:6]) and len(paper.seeds) == 25
+    assert parse_seeds(EvalRevealConfig().seeds) == list(quick.seeds)  # eval-reveal's default
     # The scan of 200000..200013: none before the suites' first seed is hard.
     assert hard_seeds("test", 1) == [paper.seeds[0]]
     Suite("x", ("random-view",), [paper.seeds[0]], hard_scenes=True).validate()
