@@ -118,3 +118,13 @@ def test_sac_steps_save_reload_and_act_deterministically(nbv_env, tmp_path):
 def test_train_config_refuses_zero_envs():
     with pytest.raises(ValueError, match="num_envs=0"):
         TrainNBVConfig(num_envs=0).validate()
+
+
+def test_shipped_policy_loads_and_acts_deterministically():
+    from mem_maniskill.planning.loop import DEFAULT_POLICY
+
+    policy = NBVPolicy(load_sac(DEFAULT_POLICY, expected=observation_space((80, 40), 4)))
+    obs = observation_space((80, 40), 4).sample()
+    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    a1, a2 = policy.act(batch), policy.act(batch)
+    assert torch.equal(a1, a2) and a1.shape == (1, 6) and float(a1.abs().max()) <= 1
