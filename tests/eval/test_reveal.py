@@ -22,7 +22,8 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     executed = [p for p in scene["pushes"] if p["executed"]]
     assert len(executed) == scene["feasible"] and len(scene["pushes"]) == 3
     for p in executed:
-        assert p["delta"] == pytest.approx(p["hidden"] - before, abs=1e-4)
+        # delta, hidden and before are each rounded to 4 decimals: 3 x 0.5e-4 apart at most.
+        assert p["delta"] == pytest.approx(p["hidden"] - before, abs=1.5e-4 + 1e-9)
         assert p["moved_m"] > 0.01  # the object was pushed
     best = scene["best"]
     assert best["delta"] == min(p["delta"] for p in executed)
