@@ -241,7 +241,8 @@ def bench_plan(cfg) -> dict:
     """Mean view-selection, push-selection and iteration seconds of every mapping method on
     scene `cfg.seed` over `cfg.budget` steps; ratios against POMDP-CNABU-Push (the paper's
     reference pipeline) in the same run."""
-    from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
+    from mem_maniskill.eval.episode import scored_episode
+    from mem_maniskill.planning.loop import METHODS, EpisodeConfig
 
     ep = EpisodeConfig(device=cfg.device)
     if cfg.policy is not None:
@@ -257,7 +258,7 @@ def bench_plan(cfg) -> dict:
     out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}
     out["skipped_without_policy_file"] = [n for n in METHODS if n not in names]
     for name in names:
-        s = run_episode(cfg.seed, name, cfg.budget, ep, env).summary
+        s = scored_episode(cfg.seed, name, cfg.budget, ep, env).summary
         out[name] = {
             k: None if s[k] is None else round(s[k], 4)
             for k in ("view_selection_s", "push_selection_s", "iteration_s")

@@ -1,9 +1,8 @@
 """Scene hardness: what no view of the fixed set sees, and the benchmark's filter on it.
 
-Measured on the true occupancy (ground truth from the object primitives), ray-cast from the
-300 views of the fixed set (`visibility`, every 4th pixel of a 320 x 240 camera with the wrist
-camera's field of view). A top-down cell (x, y) is seen when some occupied voxel of its column
-has visibility > 0.5 from at least one view; an object cell no view sees is hidden.
+The measure itself (`mapping.occlusion`) takes a ground truth and camera poses; this module
+drives the env: the true scene (`MEMShelfEnv.scene_ground_truth`), ray-cast from the 300
+views of the fixed set (`visibility`, `occlusion_rays`).
 
 - `hidden_fraction`: hidden object cells / all object cells of the top-down map.
 - `hidden_objects`: objects none of whose top-down cells (the columns whose top-most voxel is
@@ -33,72 +32,42 @@ from mem_maniskill.fileio import config_json, write_json_atomic
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives, ground_truth
+from mem_maniskill.mapping.ground_truth import GroundTruth
+from mem_maniskill.mapping.occlusion import hidden_cells, hidden_object_count, hidden_share
 from mem_maniskill.planning.vig import VIGConfig, visibility
 
 HARDNESS_GRID = "coarse"
 """Grid preset of the hardness measure (1 cm voxels)."""
-_VIEW_GROUP = 20
-_SPREAD = 97
-"""Views are cast in the order k * 97 mod 300 (97 is coprime to the set's size)."""
 
 
-def _truth_and_hidden(
-    u, grid: GridSpec, cfg: VIGConfig | None, stop_below: int = 0
-) -> tuple[GroundTruth, torch.Tensor]:
-    """(ground truth, hidden [X, Y] bool) of the current scene of env `u` (unwrapped)."""
-    prims = Primitives(**u.object_primitives())
-    return _truth_and_hidden_of(prims, u.task_config.shelf, grid, cfg, stop_below)
+def occlusion_rays() -> VIGConfig:
+    """Rays of the hardness measure: every 4th pixel of a 320 x 240 camera with the wrist
+    camera's field of view; two views per chunk (the same result as larger chunks, ~3x faster
+    on a CPU)."""
+    return VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
 
 
-def _truth_and_hidden_of(
-    prims: Primitives, shelf, grid: GridSpec, cfg: VIGConfig | None, stop_below: int = 0
-) -> tuple[GroundTruth, torch.Tensor]:
-    """(ground truth, hidden [X, Y] bool) of the given object parts.
-
-    The views are cast in groups, in an order that spreads each group over the set; the
-    cast stops early once fewer than `stop_below` objects are still unseen (more views only
-    see more), else it covers every view."""
-    gt = ground_truth(prims, grid)
-    # Two views per chunk: the same result as larger chunks, ~3x faster on a CPU.
-    cfg = cfg or VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
+def truth_hidden_cells(
+    gt: GroundTruth, shelf, grid: GridSpec, cfg: VIGConfig | None = None, stop_below: int = 0
+) -> torch.Tensor:
+    """`mapping.occlusion.hidden_cells` of `gt` from the fixed view set of `shelf`."""
+    cfg = cfg or occlusion_rays()
     poses = look_at_pose(*fixed_views(shelf))
-    order = (torch.arange(len(poses)) * _SPREAD) % len(poses)
-    seen = torch.zeros(gt.semantics.shape, dtype=torch.bool, device=gt.semantics.device)
-    for group in order.split(_VIEW_GROUP):
-        vis = visibility(gt.occupancy.float(), poses[group], grid, cfg).amax(dim=0)
-        seen |= ((vis > 0.5) & gt.occupancy).any(dim=-1)
-        hidden = (gt.semantics > 0) & ~seen
-        if stop_below and hidden_object_count(gt, hidden) < stop_below:
-            break
-    return gt, hidden
+    return hidden_cells(gt, poses, lambda occ, p: visibility(occ, p, grid, cfg), stop_below)
 
 
-def hidden_cells(
-    u, grid: GridSpec, cfg: VIGConfig | None = None
+def scene_hidden_cells(
+    u, grid: GridSpec, cfg: VIGConfig | None = None, env_index: int = 0
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(true semantics [X, Y], hidden [X, Y] bool): object cells of which no fixed-set view
-    sees any voxel, ray-cast through the true occupancy (every 4th pixel)."""
-    gt, hidden = _truth_and_hidden(u, grid, cfg)
-    return gt.semantics, hidden
+    """(true semantics [X, Y], hidden [X, Y] bool) of the current scene of env `u`
+    (unwrapped; sub-scene `env_index`)."""
+    gt = u.scene_ground_truth(grid, env_index)
+    return gt.semantics, truth_hidden_cells(gt, u.task_config.shelf, grid, cfg)
 
 
-def hidden_cells_of(
-    prims: Primitives, shelf, grid: GridSpec, cfg: VIGConfig | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """`hidden_cells` of the given object parts (e.g. a scene with one object taken out)."""
-    gt, hidden = _truth_and_hidden_of(prims, shelf, grid, cfg)
-    return gt.semantics, hidden
-
-
-def hidden_share(semantics: torch.Tensor, hidden: torch.Tensor) -> float:
-    """The fraction of top-down object cells that are hidden (`hidden_cells`' outputs)."""
-    return float(hidden.sum() / (semantics > 0).sum().clamp(min=1))
-
-
-def hidden_fraction(u, grid: GridSpec, cfg: VIGConfig | None = None) -> float:
-    """Occlusion of the current scene: `hidden_share` of its `hidden_cells`."""
-    return hidden_share(*hidden_cells(u, grid, cfg))
+def scene_hidden_fraction(u, grid: GridSpec, cfg: VIGConfig | None = None) -> float:
+    """Occlusion of the current scene of env `u`: `hidden_share` of its hidden cells."""
+    return hidden_share(*scene_hidden_cells(u, grid, cfg))
 
 
 @dataclass(frozen=True)
@@ -110,13 +79,6 @@ class SceneHardness:
     hidden_objects: int
     num_objects: int
     hard: bool
-
-
-def hidden_object_count(gt: GroundTruth, hidden: torch.Tensor) -> int:
-    """Objects with top-down cells of which none is seen."""
-    ids = gt.instances[gt.instances > 0]
-    seen = gt.instances[(gt.instances > 0) & ~hidden]
-    return len(set(ids.unique().tolist()) - set(seen.unique().tolist()))
 
 
 def scene_hardness(
@@ -138,7 +100,8 @@ def scene_hardness(
     env.reset(seed=seed, options=options)
     grid = grid or GridSpec.preset(HARDNESS_GRID, u.task_config.shelf.interior_min)
     need = u.task_config.scene.min_hidden_objects
-    gt, hidden = _truth_and_hidden(u, grid, cfg, stop_below=need if verdict_only else 0)
+    gt = u.scene_ground_truth(grid)
+    hidden = truth_hidden_cells(gt, u.task_config.shelf, grid, cfg, need if verdict_only else 0)
     n_hidden = hidden_object_count(gt, hidden)
     return SceneHardness(
         seed=int(seed),

@@ -23,7 +23,8 @@ from tqdm import tqdm
 
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
-from mem_maniskill.eval.hardness import hidden_fraction
+from mem_maniskill.eval.episode import scored_episode
+from mem_maniskill.eval.hardness import scene_hidden_fraction
 from mem_maniskill.eval.report import report
 from mem_maniskill.eval.suite import (
     SUITE_KEYS,
@@ -34,7 +35,8 @@ from mem_maniskill.eval.suite import (
 )
 from mem_maniskill.fileio import config_from_dict, config_json, write_json_atomic, write_text_atomic
 from mem_maniskill.parallel import connect_ray, unordered_map
-from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
+from mem_maniskill.planning.loop import METHODS, EpisodeConfig
+from mem_maniskill.planning.records import StepRecord
 
 
 @dataclass
@@ -133,7 +135,7 @@ class EpisodeResult:
     """A finished episode as the worker returns it: the driver writes its files."""
 
     key: EpisodeKey
-    steps: list[dict]
+    steps: list[StepRecord]
     summary: dict
     seconds: float
     host: str
@@ -144,7 +146,7 @@ def run_job(job: EpisodeJob) -> EpisodeResult:
     torch.set_num_threads(job.threads)
     t0 = time.perf_counter()
     k = job.key
-    log = run_episode(k.seed, k.method, job.budget, job.episode, trial=k.trial)
+    log = scored_episode(k.seed, k.method, job.budget, job.episode, trial=k.trial)
     return EpisodeResult(k, log.steps, log.summary, time.perf_counter() - t0, socket.gethostname())
 
 
@@ -153,7 +155,9 @@ def write_episode(out: Path, result: EpisodeResult, config: dict) -> None:
     atomically: an episode with a summary.json is complete."""
     folder = result.key.folder(out)
     folder.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(folder / "steps.jsonl", "".join(json.dumps(s) + "\n" for s in result.steps))
+    write_text_atomic(
+        folder / "steps.jsonl", "".join(json.dumps(s.to_json()) + "\n" for s in result.steps)
+    )
     summary = {**result.summary, "seconds": round(result.seconds, 2), "host": result.host}
     write_json_atomic(folder / "summary.json", {**summary, "config": config})
 
@@ -220,7 +224,7 @@ def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict
         env = make_shelf_env(obs_mode="none")
         for s in missing:
             env.reset(seed=s)
-            cache[s] = round(hidden_fraction(env.unwrapped, grid), 4)
+            cache[s] = round(scene_hidden_fraction(env.unwrapped, grid), 4)
         env.close()
         write_json_atomic(path, {str(k): v for k, v in sorted(cache.items())})
     return {s: cache[s] for s in seeds}

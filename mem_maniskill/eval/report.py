@@ -28,6 +28,7 @@ from mem_maniskill.envs.config import tasks_dir
 from mem_maniskill.eval.suite import EpisodeKey, Suite, read_suite
 from mem_maniskill.fileio import config_from_dict, write_json_atomic, write_text_atomic
 from mem_maniskill.planning.loop import get_method
+from mem_maniskill.planning.records import StepRecord
 
 
 @dataclass
@@ -97,7 +98,7 @@ class Episode:
 
     key: EpisodeKey
     summary: dict
-    steps: list[dict]
+    steps: list[StepRecord]
 
 
 def load_episodes(out: Path, suite: Suite) -> dict[str, list[Episode]]:
@@ -106,7 +107,8 @@ def load_episodes(out: Path, suite: Suite) -> dict[str, list[Episode]]:
     for key in suite.episodes():
         folder = key.folder(out)
         if (folder / "summary.json").is_file():
-            steps = [json.loads(x) for x in (folder / "steps.jsonl").read_text().splitlines()]
+            lines = (folder / "steps.jsonl").read_text().splitlines()
+            steps = [StepRecord.from_json(json.loads(x)) for x in lines if x.strip()]
             found[key.method].append(
                 Episode(key, json.loads((folder / "summary.json").read_text()), steps)
             )
@@ -124,7 +126,7 @@ def method_row(eps: list[Episode]) -> MethodRow:
         return MeanStd.of([np.mean(v) for v in by_trial.values()])
 
     def over_steps(k: str) -> MeanStd | None:
-        return MeanStd.of([s[k] for e in eps for s in e.steps])
+        return MeanStd.of([getattr(s, k) for e in eps for s in e.steps])
 
     return MethodRow(
         episodes=len(eps),
@@ -349,7 +351,7 @@ def _paired_markdown(paired: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot(curves: dict[str, list[list[dict]]], path: Path) -> None:
+def _plot(curves: dict[str, list[list[StepRecord]]], path: Path) -> None:
     """The mIoUs over the steps per method: mean over episodes, shaded ± std."""
     import matplotlib
 
@@ -364,7 +366,7 @@ def _plot(curves: dict[str, list[list[dict]]], path: Path) -> None:
         n = max(len(r) for r in runs)
         for ax, key in zip(axes, ("occ_miou", "sem_miou")):
             # An episode that ended early keeps its last value.
-            vals = np.array([[r[min(i, len(r) - 1)][key] for i in range(n)] for r in runs])
+            vals = np.array([[getattr(r[min(i, len(r) - 1)], key) for i in range(n)] for r in runs])
             x, mean, std = np.arange(1, n + 1), vals.mean(0), vals.std(0)
             (line,) = ax.plot(x, mean, label=f"{m} ({len(runs)})")
             ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.15)

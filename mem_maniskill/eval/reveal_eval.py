@@ -14,7 +14,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import time
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import imageio.v2 as imageio
@@ -27,16 +27,16 @@ from mem_maniskill.envs.pushing import ROLLS, PushResult, fan_direction, validat
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.hardness import (
-    hidden_cells,
-    hidden_cells_of,
-    hidden_fraction,
-    hidden_share,
+    scene_hidden_cells,
+    scene_hidden_fraction,
+    truth_hidden_cells,
 )
 from mem_maniskill.eval.visualize import reveal_figure
 from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.ground_truth import Primitives
-from mem_maniskill.planning.pushes import Push
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
+from mem_maniskill.mapping.occlusion import hidden_share
+from mem_maniskill.planning.records import StepRecord
 
 
 @dataclass
@@ -190,7 +190,7 @@ def _try_candidates(env, seed: int, state: dict, cands: list[tuple[int, dict]], 
             out.append((k, head | {"executed": False, "reason": f"invalid: {e}"}))
             continue
         if ev["executed"]:
-            h = hidden_fraction(u, grid)
+            h = scene_hidden_fraction(u, grid)
             ev |= {"hidden": round(h, 4), "delta": round(h - before, 4)}
         out.append((k, head | ev))
     return out
@@ -255,8 +255,7 @@ def _run_subscenes(env, seed, state, cands, grid, before) -> list[dict]:
             for j, i in enumerate(part):
                 ev = _row(results[j])
                 if ev["executed"]:
-                    prims = Primitives(**u.object_primitives(j))
-                    h = hidden_share(*hidden_cells_of(prims, shelf, grid))
+                    h = hidden_share(*scene_hidden_cells(u, grid, env_index=j))
                     ev |= {"hidden": round(h, 4), "delta": round(h - before, 4)}
                 rows[i] = _head(cands[i]) | ev
     return rows
@@ -269,14 +268,15 @@ def removal_bound(u, grid, objects: list[int]) -> tuple[float, int]:
     best = (float("inf"), -1)
     for i in objects:
         keep = prims["instance"] != i + 1
-        taken = Primitives(**{k: v[keep] for k, v in prims.items()})
-        best = min(best, (hidden_share(*hidden_cells_of(taken, u.task_config.shelf, grid)), i))
+        gt = ground_truth(Primitives(**{k: v[keep] for k, v in prims.items()}), grid)
+        hidden = truth_hidden_cells(gt, u.task_config.shelf, grid)
+        best = min(best, (hidden_share(gt.semantics, hidden), i))
     return best
 
 
 def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict:
     u = env.unwrapped
-    before = hidden_fraction(u, grid)
+    before = scene_hidden_fraction(u, grid)
     removed, obj = removal_bound(u, grid, _front_objects(u, cfg.objects))
     state = u.get_state_dict()
     cands = _fan(u, cfg)
@@ -309,22 +309,20 @@ def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict
     steps = cfg.replay / str(seed) / "steps.jsonl"
     if not steps.is_file():
         return None
-    pushes = [json.loads(line) for line in steps.read_text().splitlines() if line.strip()]
-    pushes = [p for p in pushes if p["kind"] == "push"]
+    records = [
+        StepRecord.from_json(json.loads(x)) for x in steps.read_text().splitlines() if x.strip()
+    ]
+    pushes = [r for r in records if r.kind == "push"]
     u = env.unwrapped
-    panels = [hidden_cells(u, grid)]
+    panels = [scene_hidden_cells(u, grid)]
     rows = []
-    for p in pushes:
-        rows.append({"step": p["step"]} | _execute(u, p["push"]))
-        panels.append(hidden_cells(u, grid))
+    for r in pushes:
+        rows.append({"step": r.step} | _execute(u, asdict(r.push)))
+        panels.append(scene_hidden_cells(u, grid))
     hidden = [round(hidden_share(*panel), 4) for panel in panels]
     if cfg.pictures and pushes:
-        strokes = [
-            Push(tuple(p["push"]["start"]), tuple(p["push"]["direction"]), p["push"]["length"])
-            for p in pushes
-        ]
         png = cfg.out.with_name(f"{cfg.out.stem}_{seed}.png")
-        imageio.imwrite(png, reveal_figure(panels, strokes, grid))
+        imageio.imwrite(png, reveal_figure(panels, [r.push for r in pushes], grid))
     return {"hidden": hidden, "delta": round(hidden[-1] - hidden[0], 4), "pushes": rows}
 
 

@@ -24,6 +24,7 @@ from mani_skill.utils.wrappers.record import RecordEpisode
 from tqdm import tqdm
 
 from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.eval.episode import GroundTruthScorer, scored_episode
 from mem_maniskill.eval.visualize import (
     informed_figure,
     label_image,
@@ -32,13 +33,7 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.fileio import config_json, output_lock, write_json_atomic
-from mem_maniskill.planning.loop import (
-    EpisodeConfig,
-    EpisodeLog,
-    StepContext,
-    get_method,
-    run_episode,
-)
+from mem_maniskill.planning.loop import EpisodeConfig, EpisodeLog, StepContext, get_method
 
 
 @dataclass
@@ -89,6 +84,7 @@ class _Recorder:
 
     def __init__(self, env, out: Path, cfg: RunConfig, budget: int):
         self.u = env.unwrapped
+        self.scorer = GroundTruthScorer(env)
         self.cfg = cfg
         self.out = out
         self.lines = None  # opened at the first step: a run that fails early leaves no file
@@ -114,17 +110,17 @@ class _Recorder:
     def on_step(self, ctx: StepContext) -> None:
         if self.lines is None:
             self.lines = (self.out / "steps.jsonl").open("w")
-        self.lines.write(json.dumps(ctx.step) + "\n")
+        self.lines.write(json.dumps(ctx.step.to_json()) + "\n")
         self.lines.flush()
         self.bar.update(1)
-        self.bar.set_postfix(kind=ctx.step["kind"], sem=ctx.step["sem_miou"])
+        self.bar.set_postfix(kind=ctx.step.kind, sem=ctx.step.sem_miou)
         if ctx.stages is not None and ctx.chosen is not None:
             fig = informed_figure(ctx.belief, ctx.grid, ctx.stages)
-            imageio.imwrite(self.out / f"push_stages_{ctx.step['step']:03d}.png", fig)
+            imageio.imwrite(self.out / f"push_stages_{ctx.step.step:03d}.png", fig)
         if not self.cfg.video:
             return
         overlay = push_overlay(ctx.belief, ctx.grid, ctx.candidates, ctx.chosen, ctx.stages, 360)
-        gt = upscale(label_image(ctx.gt_semantics), overlay.shape[0] * 40 // 52)
+        gt = upscale(label_image(self.scorer.truth.semantics), overlay.shape[0] * 40 // 52)
         gt = np.concatenate(
             [gt, np.full((overlay.shape[0] - gt.shape[0], gt.shape[1], 3), 235, np.uint8)]
         )
@@ -161,7 +157,7 @@ def run(cfg: RunConfig) -> EpisodeLog:
             env = RecordEpisode(env, str(cfg.record), save_video=True, trajectory_name="trajectory")
         rec = _Recorder(env, out, cfg, cfg.budget)
         try:
-            log = run_episode(
+            log = scored_episode(
                 cfg.seed,
                 method,
                 cfg.budget,
@@ -170,6 +166,7 @@ def run(cfg: RunConfig) -> EpisodeLog:
                 rec.on_step,
                 rec.on_waypoint if cfg.video else None,
                 cfg.trial,
+                rec.scorer,
             )
         finally:
             rec.close(out)

@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Protocol
 
 import numpy as np
 import torch
@@ -30,14 +30,13 @@ from mem_maniskill.cnabu.inference import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import WristCamera
-from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import POMDPViews, RandomViews, ViewCandidate
 from mem_maniskill.planning.pushes import Push, PushSampler, RandomPushConfig, RandomPushSampler
+from mem_maniskill.planning.records import METRIC_KEYS, PushEvents, StepRecord
 from mem_maniskill.planning.selector import ActionSelector, PushOption, SelectorConfig
 from mem_maniskill.planning.vig import VIGConfig
 
@@ -145,12 +144,12 @@ class EpisodeConfig:
 
 @dataclass
 class EpisodeLog:
-    """Per-step records (as written to steps.jsonl) and the episode summary."""
+    """Per-step records (a steps.jsonl line each) and the episode summary."""
 
     seed: int
     method: str
     trial: int = 0
-    steps: list[dict] = field(default_factory=list)
+    steps: list[StepRecord] = field(default_factory=list)
     summary: dict = field(default_factory=dict)
 
 
@@ -158,17 +157,27 @@ class EpisodeLog:
 class StepContext:
     """What a step did, for recorders (video frames, plots)."""
 
-    step: dict
+    step: StepRecord
     belief: Belief
     grid: GridSpec
-    gt_semantics: torch.Tensor
     candidates: list[Push]
     chosen: Push | None
     stages: object | None
     """The informed sampler's `InformedStages` of this step (None otherwise)."""
 
 
-def map_certainty(belief: Belief, threshold: float = 0.1, index: int = 0) -> float:
+class Scorer(Protocol):
+    """Map quality against the true scene, supplied by the caller (eval): the loop itself never
+    sees the ground truth."""
+
+    def scene_changed(self, grid: GridSpec) -> None:
+        """The scene was reset or pushed: the truth on `grid` is to be rebuilt."""
+
+    def __call__(self, belief: Belief) -> dict[str, float]:
+        """`map_metrics` of the belief (`records.METRIC_KEYS`)."""
+
+
+def map_certainty(belief: Belief, threshold: float, index: int = 0) -> float:
     """Fraction of voxels whose occupancy uncertainty is below `threshold` of the prior's."""
     u = belief.occupancy_uncertainty()[index] / PRIOR_VARIANCE
     return float((u < threshold).float().mean())
@@ -223,11 +232,10 @@ class _Episode:
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()
         self.displacement = 0.0
-
-    def ground_truth(self):
-        return self.u.scene_ground_truth(self.grid)
+        self.certainty = map_certainty(self.belief, cfg.certain_threshold)
 
     def pick_view(self) -> tuple[ViewCandidate | None, int]:
+        """The first reachable view candidate (None after `view_tries`) and how many were tried."""
         tries = 0
         for cand in self.views.candidates(self.belief, self.visited):
             tries += 1
@@ -243,7 +251,28 @@ class _Episode:
 
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 
+    def decide(self, may_push: bool) -> _Decision:
+        """Phase 1: the next view and its gain, then (when `may_push`) the push candidates, their
+        predicted gains and the selector's choice."""
+        t0 = time.perf_counter()
+        view, tries = self.pick_view()
+        d = _Decision(t0, view, tries, time.perf_counter() - t0)
+        if view is not None:
+            d.vig_nbv = self.selector.view_gain(self.belief, view.position, view.target)
+        if self.sampler is not None and may_push:
+            t1 = time.perf_counter()
+            d.pushes = self.sample_pushes()
+            d.options = self.selector.evaluate_pushes(self.belief, d.pushes)
+            if d.options:
+                d.vig_best = self.selector.best_view_gain(self.belief)
+                d.chosen = self.selector.choose(d.vig_best, d.options)
+            if view is None and d.options:
+                d.chosen = max(d.options, key=lambda o: o.vig_push)
+            d.t_push = time.perf_counter() - t1
+        return d
+
     def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
+        """Phase 2 of a view: move, render, fuse and update the belief."""
         done = view_update(
             self.u,
             self.updater,
@@ -261,7 +290,8 @@ class _Episode:
         if view.index is not None:
             self.visited.add(view.index)
 
-    def execute_push(self, option: PushOption, on_waypoint) -> dict:
+    def execute_push(self, option: PushOption, on_waypoint) -> PushEvents:
+        """Phase 2 of a push: execute it physically; its predicted belief becomes the map."""
         p = option.push
         res = self.u.execute_push(
             p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
@@ -270,163 +300,165 @@ class _Episode:
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved
-        return {
-            "executed": res.executed,
-            "moved_m": round(moved, 4),
-            "fell": res.fell,
-            "tipped": res.tipped,
-            "reason": res.reason,
-        }
+        return PushEvents(res.executed, round(moved, 4), res.fell, res.tipped, res.reason)
+
+    def record(
+        self, k: int, d: _Decision, events: PushEvents | None, metrics: dict[str, float]
+    ) -> StepRecord:
+        """Phase 3: the step's record, with the map's certainty and metrics after it."""
+        self.certainty = map_certainty(self.belief, self.cfg.certain_threshold)
+        if d.chosen is None:
+            action = dict(
+                kind="view",
+                position=_round(d.view.position),
+                target=_round(d.view.target),
+                view_index=d.view.index,
+                view_tries=d.tries,
+            )
+        else:
+            p = d.chosen.push
+            push = Push(tuple(_round(p.start)), tuple(_round(p.direction)), round(p.length, 4))
+            action = dict(kind="push", push=push, events=events)
+        return StepRecord(
+            step=k + 1,
+            vig_nbv=round(d.vig_nbv, 3),
+            vig_best_view=None if d.vig_best is None else round(d.vig_best, 3),
+            vig_push=[round(o.vig_push, 3) for o in d.options],
+            push_candidates=len(d.pushes),
+            certainty=round(self.certainty, 5),
+            displacement_m=round(self.displacement, 4),
+            view_selection_s=round(d.t_view, 4),
+            push_selection_s=None if d.t_push is None else round(d.t_push, 4),
+            iteration_s=round(time.perf_counter() - d.t0, 4),
+            **action,
+            **{key: round(v, 5) for key, v in metrics.items()},
+        )
+
+
+@dataclass
+class _Decision:
+    """What phase 1 of a step found: the view, the push candidates and the chosen push."""
+
+    t0: float
+    view: ViewCandidate | None
+    tries: int
+    t_view: float
+    vig_nbv: float = 0.0
+    pushes: list[Push] = field(default_factory=list)
+    options: list[PushOption] = field(default_factory=list)
+    chosen: PushOption | None = None
+    vig_best: float | None = None
+    t_push: float | None = None
+
+
+def check_episode(
+    seed: int, method: str | Method, budget: int, config: EpisodeConfig | None, trial: int
+) -> tuple[Method, EpisodeConfig, int]:
+    """(method, config, `episode_seed`) of an episode, every input checked (ValueError naming
+    the field) before anything is built."""
+    m = get_method(method)
+    cfg = config or EpisodeConfig()
+    cfg.validate()
+    if seed < 0:
+        raise ValueError(f"seed={seed}: must be >= 0")
+    if budget < 1:
+        raise ValueError(f"budget={budget}: must be >= 1")
+    return m, cfg, episode_seed(seed, trial)
 
 
 def run_episode(
+    env,
     seed: int,
     method: str | Method,
     budget: int = 40,
     config: EpisodeConfig | None = None,
-    env=None,
     on_step: Callable[[StepContext], None] | None = None,
     on_waypoint: Callable[[int], None] | None = None,
     trial: int = 0,
+    scorer: Scorer | None = None,
 ) -> EpisodeLog:
-    """Map scene `seed` with `method` for at most `budget` actions.
+    """Map scene `seed` of the MEM-Shelf-v1 `env` with `method` for at most `budget` actions.
 
     `trial` seeds the episode's random choices (`episode_seed`): the same (seed, method,
-    trial) gives the same episode on the CPU backend.
-    `env`: a MEM-Shelf-v1 env to reuse (made at the config's camera size otherwise).
+    trial) gives the same episode on the CPU backend. `scorer` (eval's ground truth) adds the
+    map metrics to every step; without it the steps have none.
     `on_step(ctx)` is called after every step (e.g. to write steps.jsonl and video frames);
     `on_waypoint(k)` during arm motions.
     """
-    m = get_method(method)
-    cfg = config or EpisodeConfig()
-    cfg.validate()
-    rng_seed = episode_seed(seed, trial)
-    if budget < 1:
-        raise ValueError(f"budget={budget}: must be >= 1")
-    own_env = env is None
-    if own_env:
-        env = make_shelf_env(
-            camera_width=cfg.camera_width, camera_height=cfg.camera_height, render_mode="rgb_array"
-        )
-    try:
-        env.reset(seed=seed)
-        ep = _Episode(env, m, cfg, rng_seed)
-        log = EpisodeLog(seed, m.name, trial)
-        gt = ep.ground_truth()
-        reason = "budget"
-        certainty = map_certainty(ep.belief, cfg.certain_threshold)
-        for k in range(budget):
-            t0 = time.perf_counter()
-            view, tries = ep.pick_view()
-            t_view = time.perf_counter() - t0
-            vig_nbv = ep.selector.view_gain(ep.belief, view.position, view.target) if view else 0.0
-            pushes, options, chosen, t_push, vig_best = [], [], None, None, None
-            # A push pays off only through the views after it (VIG_push is the gain of the
-            # best view on the pushed scene), so the budget's last action is always a view.
-            last = k == budget - 1
-            if ep.sampler is not None and certainty < cfg.completion and not last:
-                t1 = time.perf_counter()
-                pushes = ep.sample_pushes()
-                options = ep.selector.evaluate_pushes(ep.belief, pushes)
-                if options:
-                    vig_best = ep.selector.best_view_gain(ep.belief)
-                    chosen = ep.selector.choose(vig_best, options)
-                if view is None and options:
-                    chosen = max(options, key=lambda o: o.vig_push)
-                t_push = time.perf_counter() - t1
-            if view is None and chosen is None:
-                reason = "no_feasible_action"
-                break
-            rec: dict = {"step": k + 1}
-            if chosen is None:
-                ep.execute_view(view, on_waypoint)
-                rec.update(
-                    kind="view",
-                    position=_round(view.position),
-                    target=_round(view.target),
-                    view_index=view.index,
-                    view_tries=tries,
-                )
-                events = {}
-            else:
-                events = ep.execute_push(chosen, on_waypoint)
-                p = chosen.push
-                rec.update(
-                    kind="push",
-                    push={
-                        "start": _round(p.start),
-                        "direction": _round(p.direction),
-                        "length": round(p.length, 4),
-                    },
-                )
-                gt = ep.ground_truth()
-            metrics = map_metrics(ep.belief.to("cpu"), gt)
-            certainty = map_certainty(ep.belief, cfg.certain_threshold)
-            rec.update(
-                vig_nbv=round(vig_nbv, 3),
-                vig_best_view=None if vig_best is None else round(vig_best, 3),
-                vig_push=[round(o.vig_push, 3) for o in options],
-                push_candidates=len(pushes),
-                **{key: round(v, 5) for key, v in metrics.items()},
-                certainty=round(certainty, 5),
-                displacement_m=round(ep.displacement, 4),
-                events=events,
-                view_selection_s=round(t_view, 4),
-                push_selection_s=None if t_push is None else round(t_push, 4),
-                iteration_s=round(time.perf_counter() - t0, 4),
-            )
-            log.steps.append(rec)
-            if on_step is not None:
-                stages = getattr(ep.sampler, "stages", None) if pushes else None
-                on_step(
-                    StepContext(
-                        rec,
-                        ep.belief,
-                        ep.grid,
-                        gt.semantics,
-                        pushes,
-                        chosen.push if chosen else None,
-                        stages,
-                    )
-                )
-            if m.stop_on_fall and events and (events["fell"] or events["tipped"]):
-                reason = "fell"
-                break
-            if certainty >= cfg.completion:
-                reason = "certainty"
-                break
-        log.summary = summarize(log, reason)
-        return log
-    finally:
-        if own_env:
-            env.close()
+    m, cfg, rng_seed = check_episode(seed, method, budget, config, trial)
+    env.reset(seed=seed)
+    ep = _Episode(env, m, cfg, rng_seed)
+    if scorer is not None:
+        scorer.scene_changed(ep.grid)
+    log = EpisodeLog(seed, m.name, trial)
+    reason = "budget"
+    for k in range(budget):
+        reason = _step(ep, k, budget, log, scorer, on_step, on_waypoint)
+        if reason is not None:
+            break
+    log.summary = summarize(log, reason or "budget")
+    return log
+
+
+def _step(
+    ep: _Episode,
+    k: int,
+    budget: int,
+    log: EpisodeLog,
+    scorer: Scorer | None,
+    on_step: Callable[[StepContext], None] | None,
+    on_waypoint: Callable[[int], None] | None,
+) -> str | None:
+    """One step: decide, act, record; the reason the episode ends here, or None."""
+    # A push pays off only through the views after it (VIG_push is the gain of the best
+    # view on the pushed scene), so the budget's last action is always a view.
+    d = ep.decide(ep.certainty < ep.cfg.completion and k < budget - 1)
+    if d.view is None and d.chosen is None:
+        return "no_feasible_action"
+    events = None
+    if d.chosen is None:
+        ep.execute_view(d.view, on_waypoint)
+    else:
+        events = ep.execute_push(d.chosen, on_waypoint)
+        if scorer is not None:
+            scorer.scene_changed(ep.grid)
+    rec = ep.record(k, d, events, scorer(ep.belief) if scorer is not None else {})
+    log.steps.append(rec)
+    if on_step is not None:
+        stages = getattr(ep.sampler, "stages", None) if d.pushes else None
+        chosen = d.chosen.push if d.chosen else None
+        on_step(StepContext(rec, ep.belief, ep.grid, d.pushes, chosen, stages))
+    if ep.method.stop_on_fall and events is not None and events.collision:
+        return "fell"
+    if ep.certainty >= ep.cfg.completion:
+        return "certainty"
+    return None
 
 
 def summarize(log: EpisodeLog, reason: str) -> dict:
     """The episode's summary.json: final map quality, pushing cost, mean timings."""
     steps = log.steps
-    last = steps[-1] if steps else {}
-    push_times = [s["push_selection_s"] for s in steps if s["push_selection_s"] is not None]
-    pushes = [s for s in steps if s["kind"] == "push"]
+    last = steps[-1] if steps else None
+    push_times = [s.push_selection_s for s in steps if s.push_selection_s is not None]
+    pushes = [s for s in steps if s.kind == "push"]
+
+    def final(key: str) -> float | None:
+        return None if last is None else getattr(last, key)
+
+    def mean(key: str) -> float | None:
+        return float(np.mean([getattr(s, key) for s in steps])) if steps else None
+
     return {
         "method": log.method,
         "seed": log.seed,
         "trial": log.trial,
         "steps": len(steps),
         "terminated": reason,
-        "final_occ_miou": last.get("occ_miou"),
-        "final_sem_miou": last.get("sem_miou"),
-        "final_sem_miou_gt": last.get("sem_miou_gt"),
-        "final_occ_ece": last.get("occ_ece"),
-        "final_sem_ece": last.get("sem_ece"),
-        "displacement_m": last.get("displacement_m", 0.0),
+        **{f"final_{k}": final(k) for k in METRIC_KEYS},
+        "displacement_m": last.displacement_m if last else 0.0,
         "num_pushes": len(pushes),
-        "collision": any(
-            bool(s["events"].get("fell") or s["events"].get("tipped")) for s in pushes
-        ),
-        "view_selection_s": float(np.mean([s["view_selection_s"] for s in steps]))
-        if steps
-        else None,
+        "collision": any(s.events is not None and s.events.collision for s in pushes),
+        "view_selection_s": mean("view_selection_s"),
         "push_selection_s": float(np.mean(push_times)) if push_times else None,
-        "iteration_s": float(np.mean([s["iteration_s"] for s in steps])) if steps else None,
+        "iteration_s": mean("iteration_s"),
     }

@@ -8,6 +8,8 @@ import pytest
 from mem_maniskill.cli import main
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig, _fan, eval_reveal
+from mem_maniskill.planning.pushes import Push
+from mem_maniskill.planning.records import StepRecord
 
 
 def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsys):
@@ -46,12 +48,21 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     cfg = EvalRevealConfig(objects=3, directions_deg=(180.0,), lengths=(0.08,))
     push = next(c for c in _fan(env.unwrapped, cfg) if c["object"] == best["object"])
     env.close()
-    step = {
-        "step": 1,
-        "kind": "push",
-        "push": {k: push[k] for k in ("start", "direction", "length")},
-    }
-    (episode / "steps.jsonl").write_text(json.dumps(step) + "\n")
+    step = StepRecord(
+        step=1,
+        kind="push",
+        vig_nbv=1.0,
+        vig_best_view=1.0,
+        vig_push=[3.0],
+        push_candidates=1,
+        certainty=0.1,
+        displacement_m=0.0,
+        view_selection_s=0.1,
+        push_selection_s=0.1,
+        iteration_s=0.3,
+        push=Push(tuple(push["start"]), tuple(push["direction"]), push["length"]),
+    )
+    (episode / "steps.jsonl").write_text(json.dumps(step.to_json()) + "\n")
     res = eval_reveal(
         EvalRevealConfig(
             seeds="200001", replay=tmp_path / "method", out=tmp_path / "replay.json", pictures=True

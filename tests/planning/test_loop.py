@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.eval.episode import scored_episode
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.geometry.views import fixed_views
@@ -20,6 +21,7 @@ from mem_maniskill.planning.loop import (
     run_episode,
 )
 from mem_maniskill.planning.proposers import two_step_values
+from mem_maniskill.planning.records import StepRecord
 from mem_maniskill.planning.selector import SelectorConfig
 from mem_maniskill.planning.vig import VIGConfig, vig, visibility
 
@@ -35,41 +37,43 @@ def _fast(**selector) -> EpisodeConfig:
 @pytest.mark.parametrize("method", list(METHODS))
 def test_each_method_runs_a_few_steps(shelf_env, nbv_policy, method):
     cfg = replace(_fast(), policy=nbv_policy, privileged_policy=nbv_policy)
-    log = run_episode(SEED, method, budget=3, config=cfg, env=shelf_env)
-    assert [s["step"] for s in log.steps] == [1, 2, 3]
+    log = scored_episode(SEED, method, budget=3, config=cfg, env=shelf_env)
+    assert [s.step for s in log.steps] == [1, 2, 3]
     s = log.summary
     assert s["method"] == method and s["steps"] == 3 and s["terminated"] == "budget"
     assert 0.3 < s["final_occ_miou"] <= 1 and 0.05 < s["final_sem_miou"] <= 1
     assert s["iteration_s"] >= s["view_selection_s"] > 0
     for step in log.steps:
-        assert step["kind"] in ("view", "push")
-        json.dumps(step)  # one steps.jsonl line each
+        assert step.kind in ("view", "push")
+        line = json.loads(json.dumps(step.to_json()))  # one steps.jsonl line each
+        assert StepRecord.from_json(line) == step
     if METHODS[method].pushes == "none":
         assert s["push_selection_s"] is None and s["num_pushes"] == 0
     else:
         # pushes are sampled on the belief of a real view (step 2), never on the last action
-        assert log.steps[1]["push_selection_s"] is not None
-        assert log.steps[-1]["push_selection_s"] is None and log.steps[-1]["kind"] == "view"
+        assert log.steps[1].push_selection_s is not None
+        assert log.steps[-1].push_selection_s is None and log.steps[-1].kind == "view"
     # views are informative: the map gets better than the prior's
-    assert log.steps[-1]["sem_miou"] > 0.1
+    assert log.steps[-1].sem_miou > 0.1
 
 
 def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
     cfg = _fast(delta_view=1e-6, push_candidates=2)
-    log = run_episode(SEED, "pomdp-cnabu-informed", budget=3, config=cfg, env=shelf_env)
-    kinds = [s["kind"] for s in log.steps]
+    log = scored_episode(SEED, "pomdp-cnabu-informed", budget=3, config=cfg, env=shelf_env)
+    kinds = [s.kind for s in log.steps]
     assert kinds[0] == "view"  # nothing to push on the prior belief
-    assert kinds[-1] == "view" and log.steps[-1]["push_selection_s"] is None  # budget's last
-    pushes = [s for s in log.steps if s["kind"] == "push"]
+    assert kinds[-1] == "view" and log.steps[-1].push_selection_s is None  # budget's last
+    pushes = [s for s in log.steps if s.kind == "push"]
     assert pushes, kinds
     p = pushes[0]
-    assert p["push_candidates"] >= 1 and max(p["vig_push"]) > 1e-6 * p["vig_best_view"]
+    assert p.push_candidates >= 1 and max(p.vig_push) > 1e-6 * p.vig_best_view
     # the decision uses the best fixed view's gain, at least that of the proposed view
-    assert p["vig_best_view"] >= p["vig_nbv"] - 1e-3
-    assert 0.05 <= p["push"]["length"] <= 0.25
+    assert p.vig_best_view >= p.vig_nbv - 1e-3
+    push = shelf_env.unwrapped.push_config
+    assert push.min_length <= p.push.length <= push.max_length
     assert log.summary["num_pushes"] == len(pushes)
     assert log.summary["displacement_m"] == pytest.approx(
-        sum(s["events"]["moved_m"] for s in pushes), abs=1e-3
+        sum(s.events.moved_m for s in pushes), abs=1e-3
     )
     assert log.summary["displacement_m"] > 0.01  # the pushed object moved
 
@@ -97,13 +101,16 @@ def test_two_step_value_adds_the_best_second_view():
 def test_certainty_and_bad_inputs():
     grid = GridSpec.preset("coarse", ShelfGeometry().interior_min)
     b = Belief.prior(grid, 15)
-    assert map_certainty(b) == 0.0
+    threshold = EpisodeConfig().certain_threshold
+    assert map_certainty(b, threshold) == 0.0
     b.beta[:] = 50.0
-    assert map_certainty(b) == 1.0
+    assert map_certainty(b, threshold) == 1.0
     with pytest.raises(ValueError, match="method='nbv'.*random-view"):
         get_method("nbv")
     with pytest.raises(ValueError, match="budget"):
-        run_episode(SEED, "random-view", budget=0)
+        scored_episode(SEED, "random-view", budget=0)  # before an env is made
+    with pytest.raises(ValueError, match="seed=-5"):
+        scored_episode(-5, "random-view")
     with pytest.raises(ValueError, match="delta_view"):
         EpisodeConfig(selector=SelectorConfig(delta_view=0)).validate()
 
@@ -128,4 +135,4 @@ def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():
 def test_rl_methods_need_their_policy_file(shelf_env, tmp_path):
     cfg = replace(_fast(), policy=tmp_path / "none.zip")
     with pytest.raises(FileNotFoundError, match="none.zip"):
-        run_episode(SEED, "rl-cnabu-view", budget=1, config=cfg, env=shelf_env)
+        run_episode(shelf_env, SEED, "rl-cnabu-view", budget=1, config=cfg)
