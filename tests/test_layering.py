@@ -128,7 +128,7 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
 def test_the_import_walk_sees_function_level_imports():
     graph = _graph()
     assert "mem_maniskill.envs.shelf_env" in graph["mem_maniskill.cnabu.generate"]
-    assert "mem_maniskill.geometry.views" in graph["mem_maniskill.cnabu.generate"]
+    assert "mem_maniskill.geometry.views" in graph["mem_maniskill.cnabu.views"]
     assert set(TOP) - {"cli"} <= {_layer(m) for m in graph}
     assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
     assert _cycle({"a": {"b"}, "b": set()}) is None
@@ -156,3 +156,23 @@ def test_layers_import_one_way():
         if _layer(dep) in FORBIDDEN.get(_layer(module), set()) and (module, dep) not in ALLOWED
     )
     assert not bad, f"lower layer imports a higher one: {bad}"
+
+
+def test_eval_takes_no_helpers_from_another_job_module():
+    """Eval modules share the layers' modules (`cnabu.views`, `envs.privileged`), not the
+    data-generation job's `cnabu.generate`."""
+    graph = _graph()
+    bad = sorted(
+        m
+        for m, deps in graph.items()
+        if _layer(m) == "eval" and "mem_maniskill.cnabu.generate" in deps
+    )
+    assert not bad, bad
+
+
+def test_the_planning_loop_neither_builds_the_env_nor_sees_the_truth():
+    """The mapping loop is handed an env and a scorer (eval's ground truth)."""
+    deps = _graph()["mem_maniskill.planning.loop"]
+    banned = {"mem_maniskill.envs.shelf_env", "mem_maniskill.mapping.metrics"}
+    banned |= {"mem_maniskill.mapping.ground_truth"}
+    assert not deps & banned, deps & banned

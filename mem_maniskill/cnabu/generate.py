@@ -9,7 +9,6 @@ stored. Shards are atomic and the run resumes where it stopped.
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Literal
@@ -26,11 +25,11 @@ from mem_maniskill.cnabu.data import (
     write_manifest,
     write_shard,
 )
+from mem_maniskill.cnabu.views import ViewSequence, observed_views
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
-from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
-from mem_maniskill.geometry.views import RandomViewProposer, ViewSpace, fixed_views
-from mem_maniskill.mapping.fusion import Evidence, FusionConfig
+from mem_maniskill.envs.privileged import PrivilegedPushConfig, privileged_push
+from mem_maniskill.envs.pushing import PUSH_MECHANICS
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.parallel import connect_ray, unordered_map
 
@@ -77,6 +76,9 @@ class GenerateConfig:
         if not 0.0 <= self.random_fraction <= 1.0:
             raise ValueError(f"random_fraction={self.random_fraction}: allowed 0..1")
 
+    def view_sequence(self) -> ViewSequence:
+        return ViewSequence(self.views, self.random_fraction, self.max_tries)
+
     def identity(self) -> dict:
         """Fields that must match for a resumed run to extend the same dataset."""
         d = asdict(self)
@@ -100,42 +102,6 @@ def _worker_env(cfg: GenerateConfig):
     return _ENV
 
 
-def view_candidates(
-    seed: int, cfg: GenerateConfig, shelf
-) -> list[tuple[np.ndarray, torch.Tensor, torch.Tensor]]:
-    """The deterministic list of (action, position, target) tried for a scene."""
-    rng = np.random.RandomState(seed + 7919)
-    proposer = RandomViewProposer(seed)
-    space = ViewSpace()
-    fpos, ftgt = fixed_views(shelf)
-    out = []
-    for _ in range(cfg.max_tries):
-        if rng.rand() < cfg.random_fraction:
-            a = proposer.propose()
-            p, t = space.to_world(a, shelf)
-            out.append((a[0].numpy(), p[0], t[0]))
-        else:
-            i = rng.randint(len(fpos))
-            a = space.to_action(fpos[i], ftgt[i], shelf)[0].clamp(-1, 1)
-            out.append((a.numpy(), fpos[i], ftgt[i]))
-    return out
-
-
-def observed_views(
-    u, seed: int, cfg: GenerateConfig, grid: GridSpec, device: str = "cpu"
-) -> Iterator[tuple[np.ndarray, Evidence]]:
-    """Move the camera through the scene's candidate views; yield (action, evidence) of the
-    first `cfg.views` feasible ones."""
-    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
-    done = 0
-    for action, position, target in view_candidates(seed, cfg, u.task_config.shelf):
-        if done == cfg.views:
-            return
-        if u.move_camera(position[None], target[None])[0].feasible:
-            done += 1
-            yield action, u.observe(grid, fusion, device)
-
-
 def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     """Reset scene `seed`, visit views until `cfg.views` are feasible, return the record."""
     env = _worker_env(cfg)
@@ -144,14 +110,14 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
     gt = u.scene_ground_truth(grid)
     occ, free, sem, actions = [], [], [], []
-    for action, ev in observed_views(u, seed, cfg, grid):
+    for action, ev in observed_views(u, seed, cfg.view_sequence(), grid):
         occ.append(ev.occupied[0].numpy())
         free.append(ev.free[0].numpy())
         sem.append(ev.semantic[0].numpy().astype(np.int8))
         actions.append(action)
     if not occ:
         raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
-    rng = np.random.RandomState(seed + 104729)
+    rng = PrivilegedPushConfig().rng(seed)
     push = random_push(u, rng, cfg.push_tries, grid) if cfg.pushes else None
     return SceneRecord(
         seed,
@@ -165,37 +131,20 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     )
 
 
-def start_behind(obj: dict, direction: np.ndarray) -> np.ndarray:
-    """Push start (x, y) for pushing `obj` (a `scene_objects()` entry) along the unit
-    `direction`: 3 cm beyond its largest half extent, on the side it is pushed from."""
-    reach = max(obj["size"][:2]) / 2 + 0.03
-    return np.asarray(obj["position"][:2]) - reach * direction
-
-
 def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> PushRecord | None:
-    """Execute a random feasible push against a random object (privileged: for data and
-    evaluation) and record the scene after it; None if no candidate was feasible."""
-    objects = u.scene_objects()
-    # Front objects are the reachable ones: weight by depth into the shelf.
-    depth = np.array([o["position"][1] for o in objects]) - u.task_config.shelf.front_y
-    weight = np.exp(-np.clip(depth, 0, None) / 0.1)
-    for _ in range(tries):
-        o = objects[rng.choice(len(objects), p=weight / weight.sum())]
-        d = fan_direction(rng.uniform(*FAN_DEG))
-        start = start_behind(o, d)
-        length = rng.uniform(0.05, 0.25)
-        if not u.push_feasible(start, d, length):
-            continue
-        res = u.execute_push(start, d, length)[0]
-        after = u.scene_ground_truth(grid)
-        return PushRecord(
-            res.swept,
-            after.occupancy.numpy(),
-            after.semantics.numpy(),
-            res.displacement.numpy(),
-            res.collision,
-        )
-    return None
+    """Execute a random feasible privileged push (`envs.privileged.privileged_push`) and record
+    the scene after it; None if no candidate was feasible."""
+    res = privileged_push(u, rng, tries)
+    if res is None:
+        return None
+    after = u.scene_ground_truth(grid)
+    return PushRecord(
+        res.swept,
+        after.occupancy.numpy(),
+        after.semantics.numpy(),
+        res.displacement.numpy(),
+        res.collision,
+    )
 
 
 def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, int, int]:

@@ -14,8 +14,8 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.generate import GenerateConfig, observed_views
 from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+from mem_maniskill.cnabu.views import ViewSequence, observed_views
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.mapping.belief import Belief
@@ -65,7 +65,7 @@ def eval_belief(cfg: EvalBeliefConfig) -> dict:
     env = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
     u = env.unwrapped
     grid = cnabu.grid if cnabu else None
-    gen = GenerateConfig(views=cfg.views, max_tries=max(60, 5 * cfg.views))
+    seq = ViewSequence(views=cfg.views, max_tries=max(60, 5 * cfg.views))
     sums: dict[str, dict[str, float]] = {name: {} for name in cfg.updater}
     for seed in tqdm(seeds, desc="eval-belief", unit="scene"):
         env.reset(seed=seed)
@@ -76,7 +76,7 @@ def eval_belief(cfg: EvalBeliefConfig) -> dict:
         times = {n: 0.0 for n in cfg.updater}
         gt = u.scene_ground_truth(grid)
         done = 0
-        for _, ev in observed_views(u, seed, gen, grid, cfg.device):
+        for _, ev in observed_views(u, seed, seq, grid, cfg.device):
             for n in cfg.updater:
                 t0 = time.perf_counter()
                 beliefs[n] = updaters[n].update(beliefs[n], ev)

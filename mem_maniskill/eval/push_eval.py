@@ -13,21 +13,19 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-import torch
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.generate import GenerateConfig, observed_views, random_push
 from mem_maniskill.cnabu.inference import (
     ClassicalUpdater,
     load_observation_updater,
     load_push_predictor,
 )
+from mem_maniskill.cnabu.views import ViewSequence, observed_views
 from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.privileged import PrivilegedPushConfig, privileged_push
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.mapping.push_prior import rigid_push
 
@@ -67,34 +65,30 @@ def eval_push_model(cfg: EvalPushConfig) -> dict:
         updater = ClassicalUpdater(grid)
     env = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
     u = env.unwrapped
-    gen = GenerateConfig(views=cfg.views, max_tries=max(60, 5 * cfg.views))
+    seq = ViewSequence(views=cfg.views, max_tries=max(60, 5 * cfg.views))
     sums = {"push_model": {}, "rigid": {}, "prior": {}}
     count, collisions, ms = 0, 0, 0.0
     for seed in tqdm(parse_seeds(cfg.seeds), desc="eval-push-model", unit="scene"):
         env.reset(seed=seed)
         belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
-        for _, ev in observed_views(u, seed, gen, grid, cfg.device):
+        for _, ev in observed_views(u, seed, seq, grid, cfg.device):
             belief = updater.update(belief, ev)
         prior, predicted, rigid = belief, belief, belief
-        rng = np.random.RandomState(seed + 104729)
+        rng = PrivilegedPushConfig().rng(seed)
         for _ in range(cfg.pushes):
-            rec = random_push(u, rng, cfg.push_tries, grid)
-            if rec is None:
+            res = privileged_push(u, rng, cfg.push_tries)
+            if res is None:
                 break
+            gt = u.scene_ground_truth(grid)
             t0 = time.perf_counter()
-            predicted, _ = predictor.predict(predicted, rec.swept)
+            predicted, _ = predictor.predict(predicted, res.swept)
             ms += 1000 * (time.perf_counter() - t0)
-            rigid = rigid_push(rigid, rec.swept, grid)
-            gt = GroundTruth(
-                torch.from_numpy(rec.gt_occupancy_after),
-                torch.from_numpy(rec.gt_semantics_after.astype("int64")),
-                None,
-            )
+            rigid = rigid_push(rigid, res.swept, grid)
             for name, b in (("push_model", predicted), ("rigid", rigid), ("prior", prior)):
                 for k, v in map_metrics(b.to("cpu"), gt).items():
                     sums[name][k] = sums[name].get(k, 0.0) + v
             count += 1
-            collisions += rec.collision
+            collisions += res.collision
     env.close()
     if count == 0:
         raise RuntimeError("no feasible push in any scene")

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.generate import start_behind
+from mem_maniskill.envs.privileged import start_behind
 from mem_maniskill.envs.pushing import ROLLS, PushResult, fan_direction, validate_push
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds

@@ -22,13 +22,33 @@ from mem_maniskill.planning.vig import VIGConfig, visibility
 def _scene(grid: GridSpec, wall: bool) -> GroundTruth:
     """A 4 x 4 cell box (object 2) in the middle of the board, behind a wall (object 1) across
     the whole width and height of the compartment, one cell thick, near its front."""
-    x, y, z = grid.shape
+    x, y, _ = grid.shape
     occ = torch.zeros(grid.shape, dtype=torch.bool)
     sem = torch.zeros((x, y), dtype=torch.long)
     ins = torch.zeros((x, y), dtype=torch.long)
     occ[x // 2 - 2 : x // 2 + 2, 25:29, :5] = True
     sem[x // 2 - 2 : x // 2 + 2, 25:29] = 5
     ins[x // 2 - 2 : x // 2 + 2, 25:29] = 2
+    if wall:
+        occ[:, 4, :] = True
+        sem[:, 4] = 3
+        ins[:, 4] = 1
+    return GroundTruth(occ, sem, ins)
+
+
+@pytest.mark.parametrize("wall", [False, True])
+def test_a_wall_hides_the_box_behind_it(wall):
+    shelf = ShelfGeometry()
+    grid = GridSpec.preset("coarse", shelf.interior_min)
+    poses = look_at_pose(*fixed_views(shelf))[::5]
+    cfg = VIGConfig(camera=WristCamera(width=320, height=240), stride=16)
+
+    def cast(occ, p):
+        return visibility(occ, p, grid, cfg)
+
+    gt = _scene(grid, wall)
+    hidden = hidden_cells(gt, poses, cast)
+    box = gt.instances == 2
     if wall:
         assert torch.equal(hidden, box)  # the wall is seen, all of the box is hidden
         assert hidden_object_count(gt, hidden) == 1
