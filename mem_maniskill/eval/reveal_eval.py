@@ -23,7 +23,7 @@ import torch
 from tqdm import tqdm
 
 from mem_maniskill.envs.privileged import start_behind
-from mem_maniskill.envs.pushing import ROLLS, PushResult, fan_direction, validate_push
+from mem_maniskill.envs.pushing import ROLLS, PushConfig, PushResult, fan_direction, validate_push
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.hardness import (
@@ -62,7 +62,7 @@ class EvalRevealConfig:
     """Push directions, the paper's fan convention (0 = toward the robot (-y), 90 = +x,
     180 = +y into the shelf, 270 = -x): 60 and 300 are backward-oblique, 90 and 270 sideways."""
     lengths: tuple[float, ...] = (0.08, 0.16)
-    """Push lengths (m), within the push limits 0.05-0.25."""
+    """Push lengths (m), within the push limits (`PushConfig.min_length`..`max_length`)."""
     rolls: tuple[int, ...] = (0,)
     """Tool rolls tried per candidate (0: fingers side by side, 90: stacked)."""
     workers: int = 1
@@ -87,9 +87,10 @@ class EvalRevealConfig:
             raise ValueError(f"objects={self.objects}: must be >= 1")
         if not self.directions_deg or not self.lengths:
             raise ValueError("directions_deg and lengths: need at least one value each")
-        bad = [v for v in self.lengths if not (0.05 <= v <= 0.25)]
+        lo, hi = PushConfig().min_length, PushConfig().max_length
+        bad = [v for v in self.lengths if not (lo <= v <= hi)]
         if bad:
-            raise ValueError(f"lengths={list(self.lengths)}: allowed 0.05..0.25 m, got {bad}")
+            raise ValueError(f"lengths={list(self.lengths)}: allowed {lo}..{hi} m, got {bad}")
         bad = [v for v in self.rolls if v not in ROLLS]
         if not self.rolls or bad:
             raise ValueError(f"rolls={list(self.rolls)}: allowed values {ROLLS}")

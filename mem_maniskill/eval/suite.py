@@ -15,6 +15,7 @@ from functools import cache
 from pathlib import Path
 
 from mem_maniskill.cnabu.inference import default_weights
+from mem_maniskill.envs.pushing import PushConfig
 from mem_maniskill.fileio import config_from_dict, config_json
 from mem_maniskill.planning.loop import EpisodeConfig, get_method
 
@@ -150,6 +151,32 @@ def check_folder(out: Path, suite: Suite) -> None:
         raise ValueError(f"out={out}: holds episodes without a suite.json; use another --out")
 
 
+def _moved_to_push_config() -> dict[tuple[str, str], object]:
+    """(sampler, field) -> value of the episode fields that are now the robot's `PushConfig`
+    (one field each): older summaries recorded them under the samplers' configs."""
+    p = PushConfig()
+    limits = {"min_length": p.min_length, "max_length": p.max_length}
+    return {
+        **{("random_push", k): v for k, v in limits.items()},
+        ("random_push", "tool_width"): p.tool_width,
+        **{("informed", k): v for k, v in limits.items()},
+        ("informed", "tool_half_extent"): [p.tool_width / 2, p.tool_ahead],
+    }
+
+
+def upgrade_recorded(config: dict) -> dict:
+    """A summary's recorded config without the moved fields whose values are the push
+    config's (so episodes run before the move still count as run with the same config)."""
+    episode = {
+        k: dict(v) if isinstance(v, dict) else v for k, v in config.get("episode", {}).items()
+    }
+    for (sampler, key), value in _moved_to_push_config().items():
+        part = episode.get(sampler)
+        if isinstance(part, dict) and key in part and part[key] == value:
+            del part[key]
+    return {**config, "episode": episode} if "episode" in config else config
+
+
 def config_difference(recorded: dict, current: dict, prefix: str = "") -> str | None:
     """The first field (dotted path) in which two recorded configs differ, with both values."""
     for k in sorted(set(recorded) | set(current)):
@@ -172,7 +199,8 @@ def pending_episodes(out: Path, suite: Suite, rerun_changed: bool = False) -> li
         if not path.is_file():
             todo.append(key)
             continue
-        diff = config_difference(json.loads(path.read_text())["config"], suite.episode_config(key))
+        recorded = upgrade_recorded(json.loads(path.read_text())["config"])
+        diff = config_difference(recorded, suite.episode_config(key))
         if diff and rerun_changed:
             todo.append(key)
         elif diff:

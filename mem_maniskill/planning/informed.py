@@ -28,7 +28,7 @@ from typing import Literal
 import numpy as np
 from scipy import ndimage
 
-from mem_maniskill.envs.pushing import FAN_DEG
+from mem_maniskill.envs.pushing import FAN_DEG, PushConfig
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
@@ -63,14 +63,11 @@ class InformedPushConfig:
     n_p: int = 3
     """Push candidates per occluder."""
     clearance: float = 0.02
-    """Gap between the tool and the object's contour at the start (m)."""
-    tool_half_extent: tuple[float, float] = (0.045, 0.01)
-    """Half size of the tool's footprint (x across the gripper, y ahead of the tool point)."""
+    """Gap between the tool's footprint (`PushConfig.tool_width` across, `tool_ahead` ahead of
+    the tool point) and the object's contour at the start (m)."""
     margin: float = 0.03
     """The object is stopped this short of the next obstacle, and carried this far past its
-    own width (m)."""
-    min_length: float = 0.05
-    max_length: float = 0.25
+    own width (m); the length stays within `PushConfig.min_length`..`max_length`."""
 
     def validate(self) -> None:
         if self.variant not in ("us|uo", "uo|uo"):
@@ -276,14 +273,20 @@ def pushing_sectors(
 
 # ------------------------------------------------------------------ stage 4
 def push_candidates(
-    sector: Sector, instances: np.ndarray, grid: GridSpec, cfg: InformedPushConfig
+    sector: Sector,
+    instances: np.ndarray,
+    grid: GridSpec,
+    cfg: InformedPushConfig,
+    push: PushConfig | None = None,
 ) -> list[Push]:
-    """n_p pushes across the sector: start behind the contour opposite each direction."""
+    """n_p pushes across the sector: start behind the contour opposite each direction (the
+    robot's tool and length limits: `push`, default `PushConfig()`)."""
+    push = push or PushConfig()
     cells = np.argwhere(instances == sector.instance).astype(np.float64)
     c = cells.mean(axis=0)
     o = np.array(grid.origin[:2])
     vs = grid.voxel_size
-    hx, hy = cfg.tool_half_extent
+    hx, hy = push.tool_width / 2, push.tool_ahead  # the tool's footprint ahead of its point
     out = []
     fractions = [0.5] if cfg.n_p == 1 else np.linspace(0, 1, cfg.n_p)
     for f in fractions:
@@ -295,7 +298,7 @@ def push_candidates(
         gap = hx * abs(d[0]) + hy * abs(d[1]) + cfg.clearance
         start = o + (c + 0.5) * vs - d * (back + gap)
         carry = min(width + cfg.margin, max(0.0, sector.reach - cfg.margin))
-        length = float(np.clip(gap + carry, cfg.min_length, cfg.max_length))
+        length = float(np.clip(gap + carry, push.min_length, push.max_length))
         out.append(Push((float(start[0]), float(start[1])), (float(d[0]), float(d[1])), length))
     return out
 
@@ -303,9 +306,15 @@ def push_candidates(
 class InformedPushSampler:
     """The four stages; `sample` keeps the feasible candidates and stores `stages`."""
 
-    def __init__(self, grid: GridSpec, config: InformedPushConfig | None = None):
+    def __init__(
+        self,
+        grid: GridSpec,
+        config: InformedPushConfig | None = None,
+        push: PushConfig | None = None,
+    ):
         self.grid = grid
         self.cfg = config or InformedPushConfig()
+        self.push = push or PushConfig()
         self.cfg.validate()
         self.stages: InformedStages | None = None
 
@@ -338,7 +347,7 @@ class InformedPushSampler:
                 continue
             st.occluders.append(occluder)
             for sector in pushing_sectors(occluder, maps, inst, g, cfg):
-                pushes = push_candidates(sector, inst, g, cfg)
+                pushes = push_candidates(sector, inst, g, cfg, self.push)
                 st.sectors.append(sector)
                 st.candidates += pushes
                 ok = [p for p in pushes if _valid(p, g) and feasible(p)]

@@ -222,10 +222,11 @@ class _Episode:
                     f"{self.grid.shape}"
                 )
             if method.pushes == "random":
-                self.sampler = RandomPushSampler(self.grid, cfg.random_push, seed)
+                push = self.u.push_config
+                self.sampler = RandomPushSampler(self.grid, cfg.random_push, seed, push)
             else:
                 informed = replace(cfg.informed, variant=method.variant)
-                self.sampler = InformedPushSampler(self.grid, informed)
+                self.sampler = InformedPushSampler(self.grid, informed, self.u.push_config)
         self.selector = ActionSelector(
             shelf, self.grid, predictor, self.u.push_config, cfg.selector, view_policy
         )

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mem_maniskill.envs.pushing import FAN_DEG, fan_angle
+from mem_maniskill.envs.pushing import FAN_DEG, PushConfig, fan_angle
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -51,13 +51,10 @@ class RandomPushConfig:
     """Height band above the board the pusher sweeps (m): the gripper body around the tool
     point at the default tool height (`PushConfig.tool_height` + `body_z(0)`)."""
     clearance: float = 0.02
-    """Start points keep half the tool width plus up to this much (m) from occupied cells."""
+    """Start points keep half the tool width (`PushConfig.tool_width`) plus up to this much (m)
+    from occupied cells."""
     jitter_deg: float = 15.0
-    min_length: float = 0.05
-    max_length: float = 0.25
     max_tries: int = 60
-    tool_width: float = 0.09
-    """Width of the gripper body (m): start points keep half of it from occupied cells."""
     fan_deg: tuple[float, float] = FAN_DEG
     """Allowed push directions (deg, 0 = toward the robot, 180 = into the shelf)."""
 
@@ -103,11 +100,19 @@ class PushSampler(Protocol):
 
 
 class RandomPushSampler:
-    """Random pushes from the frontier of confidently occupied cells toward them."""
+    """Random pushes from the frontier of confidently occupied cells toward them; lengths and
+    the tool's width are the robot's (`push`, default `PushConfig()`)."""
 
-    def __init__(self, grid: GridSpec, config: RandomPushConfig | None = None, seed: int = 0):
+    def __init__(
+        self,
+        grid: GridSpec,
+        config: RandomPushConfig | None = None,
+        seed: int = 0,
+        push: PushConfig | None = None,
+    ):
         self.grid = grid
         self.cfg = config or RandomPushConfig()
+        self.push = push or PushConfig()
         self.rng = np.random.RandomState(seed)
 
     def sample(
@@ -122,7 +127,7 @@ class RandomPushSampler:
             raise ValueError(f"count={count}: must be >= 1")
         cfg, g = self.cfg, self.grid
         occ = occupied_cells(belief, g, cfg, index)
-        half = max(0, math.ceil(cfg.tool_width / 2 / g.voxel_size))
+        half = max(0, math.ceil(self.push.tool_width / 2 / g.voxel_size))
         outer = half + max(1, round(cfg.clearance / g.voxel_size))
         # Free rows in front of the shelf, so that front objects can be pushed from outside.
         pad = outer + 1
@@ -143,7 +148,7 @@ class RandomPushSampler:
             push = Push(
                 (float(start[0]), float(start[1])),
                 (math.cos(angle), math.sin(angle)),
-                float(self.rng.uniform(cfg.min_length, cfg.max_length)),
+                float(self.rng.uniform(self.push.min_length, self.push.max_length)),
             )
             if in_fan(push.direction, cfg.fan_deg) and feasible(push):
                 out.append(push)

@@ -16,7 +16,9 @@ from mem_maniskill.eval.suite import (
     check_folder,
     config_difference,
     pending_episodes,
+    upgrade_recorded,
 )
+from mem_maniskill.fileio import config_json
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, episode_seed
 
 PAPER_ROWS = {
@@ -108,6 +110,24 @@ def test_config_difference_names_the_nested_field():
     b = {"budget": 2, "episode": {"selector": {"delta_view": 1.0}}}
     assert config_difference(a, b) == "episode.selector.delta_view: 2.0 recorded, 1.0 now"
     assert config_difference(a, a) is None
+
+
+def test_push_limits_recorded_by_older_episodes_are_the_push_config():
+    """Episodes recorded before the samplers' push limits moved to `PushConfig` still match,
+    unless they were run with other limits."""
+    now = {"budget": 2, "episode": config_json(EpisodeConfig())}
+    old = json.loads(json.dumps(now))
+    old["episode"]["random_push"] |= {"min_length": 0.05, "max_length": 0.25, "tool_width": 0.09}
+    old["episode"]["informed"] |= {
+        "min_length": 0.05,
+        "max_length": 0.25,
+        "tool_half_extent": [0.045, 0.01],
+    }
+    assert config_difference(old, now) is not None
+    assert config_difference(upgrade_recorded(old), now) is None
+    old["episode"]["informed"]["max_length"] = 0.2
+    diff = config_difference(upgrade_recorded(old), now)
+    assert diff == "episode.informed.max_length: 0.2 recorded, None now"
 
 
 def test_episode_seed_per_trial():

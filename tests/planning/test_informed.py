@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from mem_maniskill.envs.pushing import PushConfig
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
@@ -75,7 +76,7 @@ def test_picks_the_front_box_hiding_the_unknown_region_and_pushes_it_aside(varia
     assert st.best_corridors[0].objects[-1] == front_box
     assert len(pushes) == 3
     for p in pushes:
-        assert 0.05 <= p.length <= 0.25
+        assert PushConfig().min_length <= p.length <= PushConfig().max_length
         # sideways, out of the line of sight, and from just beside the box
         assert abs(p.direction[0]) > abs(p.direction[1])
         side = -0.0 - p.start[0] if p.direction[0] > 0 else p.start[0] - 0.1

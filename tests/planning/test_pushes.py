@@ -4,6 +4,7 @@ import math
 
 import pytest
 
+from mem_maniskill.envs.pushing import PushConfig
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import (
@@ -39,7 +40,7 @@ def test_pushes_start_near_the_box_and_point_at_it():
     pushes = RandomPushSampler(GRID, seed=1).sample(b, 8)
     assert len(pushes) == 8
     for p in pushes:
-        assert 0.05 <= p.length <= 0.25
+        assert PushConfig().min_length <= p.length <= PushConfig().max_length
         assert math.hypot(*p.direction) == pytest.approx(1.0)
         to_box = (0.05 - p.start[0], 0.88 - p.start[1])
         assert to_box[0] * p.direction[0] + to_box[1] * p.direction[1] > 0
@@ -49,6 +50,12 @@ def test_pushes_start_near_the_box_and_point_at_it():
         assert 0.04 < max(dx, dy) < 0.08
     again = RandomPushSampler(GRID, seed=1).sample(b, 8)
     assert again == pushes
+    # lengths and the tool's width come from the robot's push config
+    short = PushConfig(min_length=0.10, max_length=0.12, tool_width=0.15)
+    narrow = RandomPushSampler(GRID, seed=1, push=short).sample(b, 8)
+    assert narrow and all(0.10 <= p.length <= 0.12 for p in narrow)
+    gaps = [max(-s[0], s[0] - 0.1, 0.85 - s[1], s[1] - 0.91) for s in (p.start for p in narrow)]
+    assert min(gaps) > 0.07  # half of the 15 cm tool (4.5 cm with the default 9 cm one)
 
 
 def test_pushes_fan_around_the_box_but_never_toward_the_robot():
