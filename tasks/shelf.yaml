@@ -8,6 +8,14 @@ shelf:
   board_z: 0.0
   thickness: 0.02
   floor_z: -0.70
+  views:               # the fixed view set around the compartment
+    radius: 0.45       # arc of positions around the compartment centre (m)
+    arc_deg: 40.0      # +- this around straight in
+    heights: [0.06, 0.26]  # camera heights above the board (m), `rows` of them
+    rows: 10
+    cols: 10           # positions along the arc
+    target_x: 0.3      # side targets at +- this fraction of the width
+    target_height: 0.08
 scene:
   min_objects: 15
   max_objects: 30
@@ -26,6 +34,12 @@ camera:
   fov_y_deg: 58.0
   near: 0.07
   far: 1.5
+physics:              # objects' contact material; what counts as a fall or a tip (`fail`)
+  static_friction: 0.6
+  dynamic_friction: 0.5
+  restitution: 0.0
+  fall_depth: 0.02     # centre this far below the board's top (m), or off the board: fell
+  tip_deg: 45.0        # up axis tilted more than this: tipped
 splits:               # [start, end) seed ranges, disjoint
   train: [0, 100000]
   val: [100000, 101000]

@@ -96,6 +96,32 @@ class WristCamera:
 
 
 @dataclass
+class ObjectPhysics:
+    """The objects' contact material and what counts as a fall or a tip (the task's `fail`)."""
+
+    static_friction: float = 0.6
+    dynamic_friction: float = 0.5
+    restitution: float = 0.0
+    fall_depth: float = 0.02
+    """An object whose centre is this far below the board's top (or off the board) fell (m)."""
+    tip_deg: float = 45.0
+    """An object whose up axis tilts more than this from vertical tipped over (deg)."""
+
+    def validate(self) -> None:
+        if not 0.0 <= self.dynamic_friction <= self.static_friction <= 2.0:
+            raise ValueError(
+                f"physics.static_friction={self.static_friction}, dynamic_friction="
+                f"{self.dynamic_friction}: need 0 <= dynamic <= static <= 2"
+            )
+        if not 0.0 <= self.restitution <= 1.0:
+            raise ValueError(f"physics.restitution={self.restitution}: allowed 0..1")
+        if self.fall_depth <= 0:
+            raise ValueError(f"physics.fall_depth={self.fall_depth}: must be > 0")
+        if not 0.0 < self.tip_deg < 90.0:
+            raise ValueError(f"physics.tip_deg={self.tip_deg}: allowed (0, 90)")
+
+
+@dataclass
 class SeedSplits:
     """Disjoint seed ranges (inclusive start, exclusive end) for train/val/test scenes."""
 
@@ -129,11 +155,13 @@ class ShelfTaskConfig:
     scene: SceneDistribution = field(default_factory=SceneDistribution)
     camera: WristCamera = field(default_factory=WristCamera)
     splits: SeedSplits = field(default_factory=SeedSplits)
+    physics: ObjectPhysics = field(default_factory=ObjectPhysics)
 
     def validate(self) -> ShelfTaskConfig:
         self.shelf.validate()
         self.scene.validate()
         self.camera.validate()
+        self.physics.validate()
         self.splits.validate()
         tallest = max(c.height for c in CATALOGUE) * self.scene.scale_z[1]
         if tallest >= self.shelf.clear_height:

@@ -160,7 +160,7 @@ class MEMShelfEnv(BaseEnv):
                 sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
                 for i in range(self.num_envs)
             ]
-        self.shelf_scene = ShelfSceneBuilder(self, cfg.shelf)
+        self.shelf_scene = ShelfSceneBuilder(self, cfg.shelf, cfg.physics)
         self.shelf_scene.build(layouts)
         if not hasattr(self, "_planner"):  # scene-independent: built once, not per rebuild
             self._static_world = static_collision_world(cfg.shelf, self.device)
@@ -277,14 +277,14 @@ class MEMShelfEnv(BaseEnv):
         """[B, slots] masks: objects off the board (fell or left it) and objects tipped over."""
         poses = self._object_raw_poses()
         active = self.shelf_scene.active_mask().to(self.device)
-        sh = self.task_config.shelf
+        sh, ph = self.task_config.shelf, self.task_config.physics
         # Tilt of the object's z axis from world z: 1 - 2(x^2 + y^2) is its z component.
         qx, qy = poses[..., 4], poses[..., 5]
         up_z = 1 - 2 * (qx * qx + qy * qy)
         x, y, z = poses[..., 0], poses[..., 1], poses[..., 2]
         off_board = (x.abs() > sh.width / 2) | (y < sh.front_y) | (y > sh.front_y + sh.depth)
-        fell = active & ((z < sh.board_z - 0.02) | off_board)
-        tipped = active & ~fell & (up_z < math.cos(math.radians(45)))
+        fell = active & ((z < sh.board_z - ph.fall_depth) | off_board)
+        tipped = active & ~fell & (up_z < math.cos(math.radians(ph.tip_deg)))
         return fell, tipped
 
     def evaluate(self) -> dict:

@@ -19,6 +19,7 @@ from mani_skill.utils.structs import Actor, Pose
 from sapien.physx import PhysxMaterial
 
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
+from mem_maniskill.envs.config import ObjectPhysics
 from mem_maniskill.envs.layout import Placement
 from mem_maniskill.geometry.shelf import ShelfGeometry
 
@@ -90,10 +91,14 @@ def _yaw_pose(x: float, y: float, z: float, yaw: float) -> sapien.Pose:
 class ShelfSceneBuilder(SceneBuilder):
     """Builds the world of `MEM-Shelf-v1` into the scene of a ManiSkill env."""
 
-    def __init__(self, env, shelf: ShelfGeometry):
+    def __init__(self, env, shelf: ShelfGeometry, physics: ObjectPhysics):
         super().__init__(env, robot_init_qpos_noise=0.0)
         self.shelf = shelf
-        self.material = PhysxMaterial(static_friction=0.6, dynamic_friction=0.5, restitution=0.0)
+        self.material = PhysxMaterial(
+            static_friction=physics.static_friction,
+            dynamic_friction=physics.dynamic_friction,
+            restitution=physics.restitution,
+        )
         self.objects: list[Actor] = []
         """One merged actor per object slot; slot j of env i holds layouts[i][j]."""
         self.layouts: list[list[Placement]] = []

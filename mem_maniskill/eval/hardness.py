@@ -28,7 +28,7 @@ from tqdm import tqdm
 from mem_maniskill.envs.config import ShelfTaskConfig, WristCamera
 from mem_maniskill.envs.layout import Placement
 from mem_maniskill.envs.shelf_env import make_shelf_env
-from mem_maniskill.fileio import config_json, write_json_atomic
+from mem_maniskill.fileio import config_from_dict, config_json, write_json_atomic
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.grid import GridSpec
@@ -117,7 +117,12 @@ def _load_cache(path: Path | None, settings: dict) -> dict[int, SceneHardness]:
     if path is None or not path.is_file():
         return {}
     data = json.loads(path.read_text())
-    if data.get("settings") != settings:
+    recorded = data.get("settings") or {}
+    if isinstance(recorded.get("task"), dict):
+        # A task recorded before fields were added reads with their defaults.
+        task = config_from_dict(ShelfTaskConfig, recorded["task"], "settings.task.")
+        recorded = {**recorded, "task": config_json(task)}
+    if recorded != settings:
         raise ValueError(
             f"cache={path}: written with other settings ({data.get('settings')}); use another file"
         )

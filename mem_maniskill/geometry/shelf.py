@@ -2,7 +2,42 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+
+
+@dataclass
+class FixedViewSet:
+    """The fixed view set around the compartment (`geometry.views.fixed_views`): `rows` x
+    `cols` positions on an arc, each looking at three targets across the compartment."""
+
+    radius: float = 0.45
+    """Radius of the arc of positions around the compartment's centre (m)."""
+    arc_deg: float = 40.0
+    """The arc spans +-this around straight in (deg)."""
+    heights: tuple[float, float] = (0.06, 0.26)
+    """Lowest and highest camera height above the board (m)."""
+    rows: int = 10
+    """Camera heights."""
+    cols: int = 10
+    """Positions along the arc."""
+    target_x: float = 0.3
+    """The side targets lie at +-this fraction of the width from the centre."""
+    target_height: float = 0.08
+    """Height of the targets above the board (m)."""
+
+    def validate(self) -> None:
+        if self.rows < 1 or self.cols < 1:
+            raise ValueError(f"shelf.views.rows={self.rows}, cols={self.cols}: must be >= 1")
+        if self.radius <= 0:
+            raise ValueError(f"shelf.views.radius={self.radius}: must be > 0")
+        if not 0.0 <= self.arc_deg < 90.0:
+            raise ValueError(f"shelf.views.arc_deg={self.arc_deg}: allowed [0, 90)")
+        if not 0.0 <= self.heights[0] <= self.heights[1]:
+            raise ValueError(f"shelf.views.heights={self.heights}: need 0 <= low <= high")
+        if not 0.0 <= self.target_x < 0.5:
+            raise ValueError(f"shelf.views.target_x={self.target_x}: allowed [0, 0.5)")
+        if self.target_height < 0:
+            raise ValueError(f"shelf.views.target_height={self.target_height}: must be >= 0")
 
 
 @dataclass
@@ -23,6 +58,8 @@ class ShelfGeometry:
     """Thickness of boards and walls (m)."""
     floor_z: float = -0.70
     """z of the floor; the robot pedestal and the cabinet stand on it (m)."""
+    views: FixedViewSet = field(default_factory=FixedViewSet)
+    """The fixed view set around this compartment."""
 
     def validate(self) -> None:
         for name in ("width", "depth", "clear_height", "thickness"):
@@ -35,6 +72,7 @@ class ShelfGeometry:
                 f"shelf.floor_z={self.floor_z}: must lie below the board "
                 f"(board_z - thickness = {self.board_z - self.thickness})"
             )
+        self.views.validate()
 
     @property
     def interior_min(self) -> tuple[float, float, float]:

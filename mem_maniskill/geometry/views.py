@@ -70,24 +70,23 @@ class ViewSpace:
         return (world.float() - lo) / (hi - lo) * 2 - 1
 
 
-def fixed_views(
-    shelf: ShelfGeometry, rows: int = 10, cols: int = 10
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """The fixed view set: positions [rows*cols*3, 3] and targets [same, 3] (world, m).
+def fixed_views(shelf: ShelfGeometry) -> tuple[torch.Tensor, torch.Tensor]:
+    """The fixed view set `shelf.views`: positions [rows*cols*3, 3] and targets [same, 3]
+    (world, m).
 
     Positions lie on an arc (radius 0.45 m around the compartment centre) spanning +-40 deg,
-    at `rows` heights from 0.06 to 0.26 m above the board; each looks at the left, centre
-    and right of the compartment, 8 cm above the board. Order: height, arc angle, target.
+    at 10 heights from 0.06 to 0.26 m above the board; each looks at the left, centre and
+    right of the compartment (+-0.3 of its width), 8 cm above the board (the defaults of
+    `FixedViewSet`). Order: height, arc angle, target.
     """
+    v = shelf.views
     cx, cy = 0.0, shelf.front_y + shelf.depth / 2
-    radius = 0.45
-    angles = torch.linspace(-math.radians(40), math.radians(40), cols)
-    heights = shelf.board_z + torch.linspace(0.06, 0.26, rows)
-    xs = cx + radius * torch.sin(angles)
-    ys = cy - radius * torch.cos(angles)
-    targets = torch.tensor(
-        [[x, cy, shelf.board_z + 0.08] for x in (-shelf.width * 0.3, 0.0, shelf.width * 0.3)]
-    )
+    angles = torch.linspace(-math.radians(v.arc_deg), math.radians(v.arc_deg), v.cols)
+    heights = shelf.board_z + torch.linspace(*v.heights, v.rows)
+    xs = cx + v.radius * torch.sin(angles)
+    ys = cy - v.radius * torch.cos(angles)
+    side = shelf.width * v.target_x
+    targets = torch.tensor([[x, cy, shelf.board_z + v.target_height] for x in (-side, 0.0, side)])
     pos, tgt = [], []
     for z in heights.tolist():
         for x, y in zip(xs.tolist(), ys.tolist()):

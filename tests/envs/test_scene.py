@@ -189,3 +189,32 @@ def test_sparse_diagnostic_task_differs_only_in_its_scene_distribution():
         a = sample_layout(np.random.RandomState(seed), sparse.shelf, sparse.scene)
         assert 10 <= len(a) <= 20
         assert 0.22 - 0.02 <= coverage(a, sparse.shelf) <= 0.27 + 1e-9
+
+
+def test_contact_material_and_fail_thresholds_come_from_the_task_config():
+    from dataclasses import replace
+
+    import sapien
+
+    from mem_maniskill.envs.shelf_env import make_shelf_env
+
+    task = ShelfTaskConfig.default()
+    task = replace(task, physics=replace(task.physics, static_friction=0.8, tip_deg=20.0))
+    env = make_shelf_env(obs_mode="none", task_config=task)
+    try:
+        env.reset(seed=3)
+        u = env.unwrapped
+        assert u.shelf_scene.material.static_friction == pytest.approx(0.8)
+        assert u.shelf_scene.material.dynamic_friction == pytest.approx(0.5)
+        assert not u.object_events()[1].any() and not bool(u.evaluate()["fail"][0])
+        # Tilt object 0 by 30 deg about x: tipped under a 20 deg threshold, not under 45.
+        obj = u.shelf_scene.objects[0]
+        p = obj.pose.raw_pose[0, :3].tolist()
+        half = math.radians(30) / 2
+        obj.set_pose(sapien.Pose(p=p, q=[math.cos(half), math.sin(half), 0.0, 0.0]))
+        fell, tipped = u.object_events()
+        assert bool(tipped[0, 0]) and not fell[0].any() and bool(u.evaluate()["fail"][0])
+        u.task_config.physics.tip_deg = 45.0
+        assert not u.object_events()[1].any()
+    finally:
+        env.close()
