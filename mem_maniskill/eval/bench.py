@@ -210,10 +210,10 @@ def bench_vig(cfg) -> dict:
     belief = Belief.prior(grid, NUM_CLASSES)
     for f in frames:
         belief = update(belief, fuse(Observation.from_frame(f), grid))
-    shelf = ShelfTaskConfig.default().shelf
-    pos, tgt = fixed_views(shelf)
+    task = ShelfTaskConfig.default()
+    pos, tgt = fixed_views(task.shelf)
     poses = look_at_pose(pos, tgt).to(cfg.device)
-    vcfg = VIGConfig(stride=cfg.stride)
+    vcfg = VIGConfig(camera=task.camera, stride=cfg.stride)  # at the sensor's resolution
     p = belief.occupancy_prob().to(cfg.device)
     vig(p, poses[:2], grid, vcfg)  # warm-up
     start = time.perf_counter()

@@ -25,7 +25,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.envs.config import ShelfTaskConfig, WristCamera
+from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.fileio import config_from_dict, config_json, write_json_atomic
@@ -41,10 +41,9 @@ HARDNESS_GRID = "coarse"
 
 
 def occlusion_rays() -> VIGConfig:
-    """Rays of the hardness measure: every 4th pixel of a 320 x 240 camera with the wrist
-    camera's field of view; two views per chunk (the same result as larger chunks, ~3x faster
-    on a CPU)."""
-    return VIGConfig(camera=WristCamera(width=320, height=240), stride=4, chunk=2)
+    """Rays of the hardness measure: every 4th pixel of the ray-cast camera (`VIGConfig.camera`);
+    two views per chunk (the same result as larger chunks, ~3x faster on a CPU)."""
+    return VIGConfig(stride=4, chunk=2)
 
 
 def truth_hidden_cells(

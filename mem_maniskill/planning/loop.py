@@ -29,7 +29,6 @@ from mem_maniskill.cnabu.inference import (
     view_update,
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
-from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
@@ -96,7 +95,7 @@ def episode_seed(seed: int, trial: int) -> int:
 
 
 def _view_vig() -> VIGConfig:
-    return VIGConfig(camera=WristCamera(width=320, height=240), stride=8)
+    return VIGConfig(stride=8)
 
 
 @dataclass
@@ -121,8 +120,10 @@ class EpisodeConfig:
     random_push: RandomPushConfig = field(default_factory=RandomPushConfig)
     informed: InformedPushConfig = field(default_factory=InformedPushConfig)
     completion: float = 0.99
-    """Stop when this fraction of the map's voxels is certain (u_o below 0.1 of the prior)."""
+    """Stop when this fraction of the map's voxels is certain (`map_certainty`)."""
     certain_threshold: float = 0.1
+    """A voxel is certain when its occupancy uncertainty u_o is below this fraction of the
+    prior's (the push samplers' targets have their own threshold, `informed`)."""
     view_tries: int = 40
     """View candidates tried per step before giving up on a view."""
     device: str = "cpu"
@@ -130,6 +131,8 @@ class EpisodeConfig:
     def validate(self) -> None:
         if not 0 < self.completion <= 1:
             raise ValueError(f"completion={self.completion}: allowed (0, 1]")
+        if not 0 < self.certain_threshold <= 1:
+            raise ValueError(f"certain_threshold={self.certain_threshold}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
         if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
@@ -139,6 +142,7 @@ class EpisodeConfig:
             )
         self.view_vig.validate("view_vig.")
         self.selector.validate()
+        self.random_push.validate()
         self.informed.validate()
 
 

@@ -58,6 +58,23 @@ class RandomPushConfig:
     fan_deg: tuple[float, float] = FAN_DEG
     """Allowed push directions (deg, 0 = toward the robot, 180 = into the shelf)."""
 
+    def validate(self) -> None:
+        if not 0.0 < self.occupied_threshold < 1.0:
+            raise ValueError(
+                f"random_push.occupied_threshold={self.occupied_threshold}: allowed (0, 1)"
+            )
+        if not 0.0 <= self.band[0] < self.band[1]:
+            raise ValueError(f"random_push.band={self.band}: need 0 <= low < high")
+        if self.clearance < 0 or self.jitter_deg < 0:
+            raise ValueError(
+                f"random_push.clearance={self.clearance}, jitter_deg={self.jitter_deg}: "
+                "must be >= 0"
+            )
+        if self.max_tries < 1:
+            raise ValueError(f"random_push.max_tries={self.max_tries}: must be >= 1")
+        if not 0.0 <= self.fan_deg[0] < self.fan_deg[1] <= 360.0:
+            raise ValueError(f"random_push.fan_deg={self.fan_deg}: need 0 <= a < b <= 360")
+
 
 def occupied_cells(
     belief: Belief, grid: GridSpec, cfg: RandomPushConfig, index: int = 0

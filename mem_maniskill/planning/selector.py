@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import torch
 
 from mem_maniskill.cnabu.inference import PushPredictor
-from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.envs.pushing import PushConfig, entry_headings, swept_volume
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
@@ -30,7 +29,7 @@ from mem_maniskill.planning.vig import VIGConfig, vig
 
 
 def _selector_vig() -> VIGConfig:
-    return VIGConfig(camera=WristCamera(width=320, height=240), stride=16)
+    return VIGConfig(stride=16)
 
 
 @dataclass

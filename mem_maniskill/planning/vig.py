@@ -20,12 +20,17 @@ from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.mapping.grid import GridSpec
 
 
+def _ray_camera() -> WristCamera:
+    return WristCamera(width=320, height=240)
+
+
 @dataclass
 class VIGConfig:
     """Ray casting of the information gain."""
 
-    camera: WristCamera = field(default_factory=WristCamera)
-    """The camera whose rays are cast (resolution, field of view, near plane)."""
+    camera: WristCamera = field(default_factory=_ray_camera)
+    """The camera whose rays are cast (resolution, field of view, near plane): the wrist
+    camera at the 320 x 240 the mapping episodes render at."""
     max_range: float = 1.2
     """Rays end here (m): beyond the back wall from any view of the action space."""
     stride: int = 16

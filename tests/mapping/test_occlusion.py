@@ -4,7 +4,6 @@ behind it from every fixed view."""
 import pytest
 import torch
 
-from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.geometry.views import fixed_views
@@ -41,7 +40,7 @@ def test_a_wall_hides_the_box_behind_it(wall):
     shelf = ShelfGeometry()
     grid = GridSpec.preset("coarse", shelf.interior_min)
     poses = look_at_pose(*fixed_views(shelf))[::5]
-    cfg = VIGConfig(camera=WristCamera(width=320, height=240), stride=16)
+    cfg = VIGConfig(stride=16)
 
     def cast(occ, p):
         return visibility(occ, p, grid, cfg)

@@ -21,6 +21,7 @@ from mem_maniskill.planning.loop import (
     run_episode,
 )
 from mem_maniskill.planning.proposers import two_step_values
+from mem_maniskill.planning.pushes import RandomPushConfig
 from mem_maniskill.planning.records import StepRecord
 from mem_maniskill.planning.selector import SelectorConfig
 from mem_maniskill.planning.vig import VIGConfig, vig, visibility
@@ -30,7 +31,7 @@ SEED = 200003
 
 def _fast(**selector) -> EpisodeConfig:
     """Sparse rays (every 32nd pixel of 320x240): the same code, a fraction of the time."""
-    rays = VIGConfig(camera=WristCamera(width=320, height=240), stride=32)
+    rays = VIGConfig(stride=32)
     return EpisodeConfig(view_vig=rays, selector=SelectorConfig(vig=rays, **selector))
 
 
@@ -85,7 +86,7 @@ def test_two_step_value_adds_the_best_second_view():
     p[:, 15:20, :10] = 0.95  # a wall of boxes across the middle
     pos, tgt = fixed_views(shelf)
     poses = look_at_pose(pos, tgt)[::30]
-    cfg = VIGConfig(stride=32)
+    cfg = VIGConfig(camera=WristCamera(), stride=32)  # the sensor's 640 x 480
     g1, value = two_step_values(p, poses, grid, cfg, lookahead=True)
     assert torch.allclose(g1, vig(p[None], poses, grid, cfg)[0], rtol=1e-4)
     first = int(value.argmax())
@@ -113,6 +114,10 @@ def test_certainty_and_bad_inputs():
         scored_episode(-5, "random-view")
     with pytest.raises(ValueError, match="delta_view"):
         EpisodeConfig(selector=SelectorConfig(delta_view=0)).validate()
+    with pytest.raises(ValueError, match=r"certain_threshold=0: allowed \(0, 1\]"):
+        EpisodeConfig(certain_threshold=0).validate()
+    with pytest.raises(ValueError, match="random_push.max_tries=0"):
+        EpisodeConfig(random_push=RandomPushConfig(max_tries=0)).validate()
 
 
 def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():

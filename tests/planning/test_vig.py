@@ -2,13 +2,14 @@
 
 import torch
 
+from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.vig import VIGConfig, entropy, vig, vig_reference
 
 GRID = GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
-CFG = VIGConfig(stride=40)
+CFG = VIGConfig(camera=WristCamera(), stride=40)  # the sensor's 640 x 480
 
 
 def _views(points):
