@@ -33,6 +33,8 @@ def test_scan_refuses_bad_input_and_other_settings(tmp_path):
     with pytest.raises(ValueError, match="split"):
         hard_seeds("dev", 1)
     cache = tmp_path / "hard.json"
-    cache.write_text(json.dumps({"settings": {"task": {}, "grid": "coarse"}, "scenes": {}}))
+    # (a recorded task reads with the defaults for what it lacks: this one differs in a field)
+    other = {"task": {"scene": {"min_objects": 3}}, "grid": "coarse"}
+    cache.write_text(json.dumps({"settings": other, "scenes": {}}))
     with pytest.raises(ValueError, match="other settings"):
         hard_seeds("test", 1, cache=cache)
