@@ -9,10 +9,25 @@ from __future__ import annotations
 
 import multiprocessing as mp
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import TypeVar
 
 J = TypeVar("J")
 R = TypeVar("R")
+
+
+class WorkerDied(RuntimeError):
+    """A worker process ended without returning (a crash in native code such as a simulator
+    segfault, or the out-of-memory killer). `unfinished` holds the indices of the jobs that had
+    no result; every finished result was yielded before this was raised."""
+
+    def __init__(self, unfinished: list[int]):
+        self.unfinished = unfinished
+        super().__init__(
+            f"a worker process died without a result (killed by a signal: a crash in native "
+            f"code or out of memory); jobs {unfinished} are unfinished"
+        )
 
 
 def connect_ray(address: str, num_cpus: int) -> None:
@@ -54,9 +69,31 @@ def unordered_map(
     if ray is not None:
         yield from _ray_map(fn, jobs, ray, workers, max_tasks_per_worker)
     else:
-        ctx = mp.get_context("forkserver")
-        with ctx.Pool(min(workers, len(jobs)), maxtasksperchild=max_tasks_per_worker) as pool:
-            yield from pool.imap_unordered(fn, jobs)
+        yield from _pool_map(fn, jobs, workers, max_tasks_per_worker)
+
+
+def _pool_map(
+    fn: Callable[[J], R], jobs: Sequence[J], workers: int, max_tasks: int | None
+) -> Iterator[R]:
+    """Local forkserver processes. Unlike `multiprocessing.Pool`, which waits forever for the
+    job of a worker that died, a dead worker ends the map with `WorkerDied`."""
+    ctx = mp.get_context("forkserver")
+    pool = ProcessPoolExecutor(
+        min(workers, len(jobs)), mp_context=ctx, max_tasks_per_child=max_tasks
+    )
+    index = {pool.submit(fn, j): i for i, j in enumerate(jobs)}
+    pending = set(index)
+    try:
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            broken = [f for f in done if isinstance(f.exception(), BrokenProcessPool)]
+            for f in done:
+                if f not in broken:
+                    yield f.result()
+            if broken:
+                raise WorkerDied(sorted(index[f] for f in [*broken, *pending]))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _ray_map(

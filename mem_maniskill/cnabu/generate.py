@@ -32,7 +32,7 @@ from mem_maniskill.envs.pushing import FAN_DEG, PUSH_MECHANICS, fan_direction
 from mem_maniskill.geometry.views import RandomViewProposer, ViewSpace, fixed_views
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.parallel import connect_ray, unordered_map
+from mem_maniskill.parallel import WorkerDied, connect_ray, unordered_map
 
 
 @dataclass
@@ -242,10 +242,18 @@ def generate(cfg: GenerateConfig) -> dict:
         with tqdm(
             total=sum(len(j[1]) for j in todo), desc=f"generate {cfg.split}", unit="scene"
         ) as bar:
-            for name, scenes, views in unordered_map(_run_shard, todo, cfg.workers, cfg.ray):
-                counts[name] = (scenes, views)
-                bar.update(scenes)
-                _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
+            try:
+                for name, scenes, views in unordered_map(_run_shard, todo, cfg.workers, cfg.ray):
+                    counts[name] = (scenes, views)
+                    bar.update(scenes)
+                    _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
+            except WorkerDied as e:
+                lost = [f"{todo[i][0].name} (seeds {todo[i][1]})" for i in e.unfinished]
+                raise RuntimeError(
+                    f"{e}: not written: {', '.join(lost)}. The finished shards are kept and a "
+                    "rerun resumes; a scene that crashes the simulator again needs another split "
+                    "range or scenes_per_shard 1 to find it"
+                ) from e
     return _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
 
 

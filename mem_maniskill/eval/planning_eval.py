@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import socket
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -33,7 +34,7 @@ from mem_maniskill.eval.suite import (
     pending_episodes,
 )
 from mem_maniskill.fileio import config_from_dict, config_json, write_json_atomic, write_text_atomic
-from mem_maniskill.parallel import connect_ray, unordered_map
+from mem_maniskill.parallel import WorkerDied, connect_ray, unordered_map
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
 
 
@@ -190,7 +191,7 @@ def _run(out: Path, suite: Suite, todo: list[EpisodeKey], cfg: EvalPlanningConfi
         ) as bar,
     ):
         _log(log, f"suite {suite.name}: {len(todo)} of {total} episodes to run on {backend}")
-        for res in unordered_map(run_job, jobs, cfg.workers, cfg.ray, max_tasks_per_worker=4):
+        for res in _episodes(jobs, cfg, log):
             write_episode(out, res, suite.episode_config(res.key))
             bar.update(1)
             bar.set_postfix(last=str(res.key))
@@ -201,6 +202,16 @@ def _run(out: Path, suite: Suite, todo: list[EpisodeKey], cfg: EvalPlanningConfi
                 f"{s['final_occ_miou']}, sem mIoU {s['final_sem_miou']}, {s['num_pushes']} "
                 f"pushes, {res.seconds:.0f} s on {res.host} [{bar.n}/{total}]",
             )
+
+
+def _episodes(jobs: list[EpisodeJob], cfg: EvalPlanningConfig, log) -> Iterator[EpisodeResult]:
+    """The jobs' results as they finish; a worker that dies names the episodes it took with it."""
+    try:
+        yield from unordered_map(run_job, jobs, cfg.workers, cfg.ray, max_tasks_per_worker=4)
+    except WorkerDied as e:
+        lost = ", ".join(str(jobs[i].key) for i in e.unfinished)
+        _log(log, f"worker died; unfinished: {lost}")
+        raise RuntimeError(f"{e}: {lost}; finished episodes are kept, a rerun resumes") from e
 
 
 def _log(file, line: str) -> None:
