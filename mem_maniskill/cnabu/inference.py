@@ -8,6 +8,7 @@ given checkpoint; a missing or corrupt file raises a clear error, and the classi
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -142,6 +143,24 @@ class PushPredictor:
         b = belief.to(self.device)
         rigid = rigid_push(b, swept, self.grid) if self.model.cfg.base == "rigid" else None
         return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device), rigid)
+
+    @torch.no_grad()
+    def predict_pushes(
+        self, belief: Belief, swept: Sequence[SweptVolume]
+    ) -> tuple[Belief, torch.Tensor]:
+        """Post-push beliefs [P] and P(changed) [P, X, Y] of one belief (batch 1) under P
+        pushes, in one forward pass (each batch element as `predict` would give it)."""
+        if belief.alpha.shape[0] != 1:
+            raise ValueError(f"belief: expected a batch of 1, got {belief.alpha.shape[0]}")
+        if not swept:
+            raise ValueError("swept: need at least one push")
+        b = belief.to(self.device)
+        maps = torch.stack([push_maps(s, self.grid) for s in swept]).to(self.device)
+        many = Belief.cat([b] * len(swept))
+        rigid = None
+        if self.model.cfg.base == "rigid":
+            rigid = Belief.cat([rigid_push(b, s, self.grid) for s in swept])
+        return self.model(many, maps, rigid)
 
 
 def load_push_predictor(

@@ -363,14 +363,16 @@ class UR5Kinematics:
         margin: float = 0.0,
         broad_phase: bool = True,
         link_poses: torch.Tensor | None = None,
+        spheres: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """True [M] where two non-adjacent links (SRDF exclusions honoured) overlap.
 
         `broad_phase`: test only sphere pairs whose clusters come within `margin` somewhere in
-        the batch (the same answer, far fewer pairs). `link_poses`: `link_poses(q)` if known.
+        the batch (the same answer, far fewer pairs). `link_poses`: `link_poses(q)` if known;
+        `spheres`: `spheres(q)` if known.
         """
         poses = self.link_poses(q) if link_poses is None else link_poses
-        c, r = self._spheres_at(poses)
+        c, r = self._spheres_at(poses) if spheres is None else spheres
         a, b = self._self_pairs
         if broad_phase:
             cc, cr = self.cluster_spheres(poses)

@@ -80,33 +80,64 @@ class MotionPlanner:
         self, path: torch.Tensor, world: CollisionWorld, margin: float | None = None
     ) -> tuple[bool, str]:
         """Whether any configuration of `path` [T, 6] collides; the first obstacle's name."""
+        return self.paths_collision([path], world, margin)[0]
+
+    def paths_collision(
+        self,
+        paths: list[torch.Tensor],
+        world: CollisionWorld,
+        margin: float | None = None,
+        link_poses: torch.Tensor | None = None,
+        spheres: tuple[torch.Tensor, torch.Tensor] | None = None,
+    ) -> list[tuple[bool, str]]:
+        """`path_collision` of each path [T_i, 6], all configurations checked in one batch
+        (the broad phase over the whole batch is exact, so each verdict is the same).
+        `link_poses`, `spheres`: those of the concatenated paths, if known."""
+        if not paths:
+            return []
         kin = self.kin[CAMERA_LINK]
         margin = self.cfg.margin if margin is None else margin
-        poses = kin.link_poses(path)
+        q = torch.cat(paths)
+        dev = q.device
+        owner = torch.repeat_interleave(
+            torch.arange(len(paths), device=dev), torch.tensor([len(p) for p in paths], device=dev)
+        )
+        poses = kin.link_poses(q) if link_poses is None else link_poses
         # Base and shoulder stand on the pedestal; the upper arm (lift limited to above
         # horizontal) passes its top edge only within the conservative sphere padding.
-        pedestal = torch.tensor([n == "pedestal" for n in world.names], device=path.device)
+        pedestal = torch.tensor([n == "pedestal" for n in world.names], device=dev)
         ped_cols = pedestal[world.group]
-        sel = torch.ones_like(kin.sphere_link, dtype=torch.bool)
+        centers, radii = kin._spheres_at(poses) if spheres is None else spheres
         if self.cfg.broad_phase:
-            # Only spheres whose cluster comes near an obstacle are tested one by one.
+            # Only the spheres whose cluster comes near an obstacle in a configuration are
+            # tested one by one in it.
             cc, cr = kin.cluster_spheres(poses)
             near = world.within(cc, cr, margin)  # [T, C, K]
             near &= ~((kin.cluster_link <= 2)[None, :, None] & ped_cols[None, None, :])
-            sel = near.any(dim=2).any(dim=0)[kin.sphere_cluster]
-        centers, radii = kin._spheres_at(poses)
-        if self.cfg.broad_phase:
-            hit = world.within(centers[:, sel], radii[sel], margin)  # [T, S', K]
+            t, s = torch.nonzero(near.any(dim=2)[:, kin.sphere_cluster], as_tuple=True)
+            hit = world.within(centers[t, s], radii[s], margin)  # [N, K]
+            hit &= ~((kin.sphere_link[s] <= 2)[:, None] & ped_cols[None, :])
+            hit = _any_by(hit, t, len(q))  # [T, K]
         else:
             hit = world.clearance(centers, radii) < margin
-        on_base = kin.sphere_link[sel] <= 2
-        hit &= ~(on_base[None, :, None] & ped_cols[None, None, :])
-        if bool(hit.any()):
-            k = int(torch.nonzero(hit.any(dim=0).any(dim=0))[0])
-            return True, "collision:" + world.names[int(world.group[k])]
-        if bool(kin.self_collision(path, broad_phase=self.cfg.broad_phase, link_poses=poses).any()):
-            return True, "self_collision"
-        return False, "ok"
+            hit &= ~((kin.sphere_link <= 2)[None, :, None] & ped_cols[None, None, :])
+            hit = hit.any(dim=1)
+        per_path = _any_by(hit, owner, len(paths))  # [P, K]
+        selfhit = _any_by(
+            kin.self_collision(
+                q, broad_phase=self.cfg.broad_phase, link_poses=poses, spheres=(centers, radii)
+            )[:, None],
+            owner,
+            len(paths),
+        )[:, 0]
+        out = []
+        for obstacles, self_hit in zip(per_path.cpu(), selfhit.tolist()):
+            if bool(obstacles.any()):
+                k = int(torch.nonzero(obstacles)[0])
+                out.append((True, "collision:" + world.names[int(world.group[k])]))
+            else:
+                out.append((True, "self_collision") if self_hit else (False, "ok"))
+        return out
 
     def dense_path(self, start: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """Straight joint-space path at the collision-check resolution, [T, 6]."""
@@ -126,20 +157,30 @@ class MotionPlanner:
         self, current: torch.Tensor, pose: torch.Tensor, end_link: str
     ) -> tuple[torch.Tensor, str]:
         """IK solutions [N, 6] for a world pose, nearest to `current` first; reason if none."""
+        return self.ik_candidates_batch(current, pose[None], end_link)[0]
+
+    def ik_candidates_batch(
+        self, current: torch.Tensor, poses: torch.Tensor, end_link: str
+    ) -> list[tuple[torch.Tensor, str]]:
+        """`ik_candidates` of each world pose [M, 4, 4], solved in one batch."""
         kin = self.kin[end_link]
         if self.cfg.ik == "analytic":
-            sol = kin.analytic_ik(pose[None])
+            sol = kin.analytic_ik(poses)
         else:
-            sol = kin.ik(pose[None], torch.cat([current[None], self.seeds], dim=0))
-        q, conv = sol.qpos[0], sol.converged[0]
-        if not bool(conv.any()):
-            return q[:0], "unreachable"
-        q = self.nearest_equivalent(q, current, end_link)
-        ok = conv & kin.within_limits(q)
-        if not bool(ok.any()):
-            return q[:0], "joint_limits"
-        q = q[ok]
-        return q[torch.argsort((q - current).abs().max(dim=-1).values)], "ok"
+            sol = kin.ik(poses, torch.cat([current[None], self.seeds], dim=0))
+        out = []
+        for q, conv in zip(sol.qpos, sol.converged):
+            if not bool(conv.any()):
+                out.append((q[:0], "unreachable"))
+                continue
+            q = self.nearest_equivalent(q, current, end_link)
+            ok = conv & kin.within_limits(q)
+            if not bool(ok.any()):
+                out.append((q[:0], "joint_limits"))
+                continue
+            q = q[ok]
+            out.append((q[torch.argsort((q - current).abs().max(dim=-1).values)], "ok"))
+        return out
 
     def plan_to_pose(
         self, current: torch.Tensor, pose: torch.Tensor, world: CollisionWorld, end_link: str
@@ -167,3 +208,9 @@ class MotionPlanner:
         position, target = position.to(dev).float().view(1, 3), target.to(dev).float().view(1, 3)
         validate_look_at(position, target)
         return self.plan_to_pose(current, look_at_pose(position, target)[0], world, CAMERA_LINK)
+
+
+def _any_by(flags: torch.Tensor, owner: torch.Tensor, count: int) -> torch.Tensor:
+    """[count, ...]: whether any row of `flags` [N, ...] with that owner [N] is set."""
+    out = torch.zeros(count, *flags.shape[1:], device=flags.device)
+    return out.index_add_(0, owner, flags.float()) > 0

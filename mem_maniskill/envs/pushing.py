@@ -354,56 +354,6 @@ def _track(
     return torch.where(keep[:, None], unwrapped, wrapped)
 
 
-def _plan_heading(
-    planner: MotionPlanner,
-    current: torch.Tensor,
-    start: torch.Tensor,
-    end: torch.Tensor,
-    yaw: float,
-    roll: int,
-    world: CollisionWorld,
-    static: CollisionWorld,
-    cfg: PushConfig,
-    shelf: ShelfGeometry,
-    home: _Detour | None,
-) -> PushPlan:
-    """Plan one push with the gripper at `yaw` (see `plan_push`)."""
-    path = _tool_path(start, end, yaw, cfg, shelf)
-    plan = PushPlan(False, "unreachable", start, end, yaw, roll, path.entry)
-    kin = planner.kin[PUSH_TIP]
-    dev = kin.device
-    poses = torch.eye(4).repeat(len(path.points), 1, 1)
-    poses[:, :3, :3] = tool_rotation(yaw, roll)
-    poses[:, :3, 3] = path.points
-    poses = poses.to(dev)
-    wall = _body_outside(path.points[1 + path.n_descent :], yaw, roll, cfg, shelf)
-    if wall is not None:  # the gripper itself would cut the wall: no need for IK
-        plan.reason = "collision:" + wall
-        return plan
-    candidates, reason = planner.ik_candidates(current, poses[0], PUSH_TIP)
-    if len(candidates) == 0:
-        plan.reason = reason
-        return plan
-    # Closed form: the whole path's 8 branches in one batch, shared by the branches tried.
-    # The iterative reference's tolerances (1 mm, 0.01 rad): next to the wrist singularity
-    # (q5 = 0) the float32 poses pin q4 and q6 down only to about 1e-4 rad.
-    sol = kin.analytic_ik(poses[1:], tol=1e-3) if planner.cfg.ik == "analytic" else None
-    reasons = []
-    for q_via in _branches(candidates, cfg.ik_branches):
-        reason, transit, inside = _follow_branch(
-            planner, current, q_via, poses, sol, path.n_descent, world, static, home, cfg
-        )
-        if reason == "ok":
-            n_enter = 1 + path.n_enter
-            plan.feasible, plan.reason = True, "ok"
-            plan.transit, plan.inside = transit, inside
-            plan.stroke = (n_enter - 1, n_enter + path.n_stroke)
-            return plan
-        reasons.append(reason)
-    plan.reason = reasons[0]
-    return plan
-
-
 def _body_outside(
     points: torch.Tensor, yaw: float, roll: int, cfg: PushConfig, shelf: ShelfGeometry
 ) -> str | None:
@@ -439,41 +389,6 @@ def _turn(dq: torch.Tensor) -> torch.Tensor:
     return torch.remainder(dq + math.pi, 2 * math.pi) - math.pi
 
 
-def _follow_branch(
-    planner: MotionPlanner,
-    current: torch.Tensor,
-    q_via: torch.Tensor,
-    poses: torch.Tensor,
-    sol: IKResult | None,
-    n_out: int,
-    world: CollisionWorld,
-    static: CollisionWorld,
-    home: _Detour | None,
-    cfg: PushConfig,
-) -> tuple[str, torch.Tensor | None, torch.Tensor | None]:
-    """(reason, transit, inside) of the tool path on the IK branch of `q_via`, tracked
-    through the closed-form solutions `sol` of `poses[1:]` (None: by the iterative reference);
-    cheap checks first, the transit (checked against everything) last."""
-    kin = planner.kin[PUSH_TIP]
-    if sol is None:
-        q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
-    else:
-        q_in = _track(planner, q_via, poses[1:], sol)
-    if q_in is None:
-        return "unreachable", None, None
-    if not bool(kin.within_limits(q_in).all()):
-        return "joint_limits", None, None
-    full = torch.cat([q_via[None], q_in])
-    if float((full[1:] - full[:-1]).abs().max()) > MAX_JOINT_STEP:
-        return "discontinuous", None, None
-    inside = full[n_out:]
-    hit, reason = _inside_collision(planner, inside, static)
-    if hit:
-        return reason, None, None
-    transit, reason = _transit(planner, current, q_via, full[1 : n_out + 1], world, home)
-    return reason, transit, inside
-
-
 @dataclass
 class _Detour:
     """The transit's detour through `home`: its first leg (current -> home) is the same for
@@ -492,44 +407,266 @@ class _Detour:
         return self.leg
 
 
-def _transit(
+@dataclass
+class _Heading:
+    """One candidate push at one entry heading: its tool path, poses and plan so far."""
+
+    path: _ToolPath
+    poses: torch.Tensor
+    """[T, 4, 4] tool poses (the via pose first) on the planner's device."""
+    plan: PushPlan
+    refused: bool
+    """Refused before IK (the gripper would cut a wall)."""
+
+
+@dataclass
+class _Branch:
+    """One IK branch of a heading and its verdict; the first failed check names `reason`."""
+
+    heading: int
+    """Index of its heading among those planned together."""
+    q_via: torch.Tensor
+    reason: str = "ok"
+    full: torch.Tensor | None = None
+    """[T, 6] joint path from the via pose to the end of the tool path."""
+    transit: torch.Tensor | None = None
+
+
+def _headings(
+    start: list[torch.Tensor],
+    end: list[torch.Tensor],
+    yaws: list[float],
+    roll: int,
+    cfg: PushConfig,
+    shelf: ShelfGeometry,
+    device: torch.device | str,
+) -> list[_Heading]:
+    """The tool path and poses of each candidate at its heading; the plan starts as
+    'unreachable', refused at once where the gripper body would cut a wall."""
+    out = []
+    for s, e, yaw in zip(start, end, yaws):
+        path = _tool_path(s, e, yaw, cfg, shelf)
+        plan = PushPlan(False, "unreachable", s, e, yaw, roll, path.entry)
+        poses = torch.eye(4).repeat(len(path.points), 1, 1)
+        poses[:, :3, :3] = tool_rotation(yaw, roll)
+        poses[:, :3, 3] = path.points
+        wall = _body_outside(path.points[1 + path.n_descent :], yaw, roll, cfg, shelf)
+        if wall is not None:  # the gripper itself would cut the wall: no need for IK
+            plan.reason = "collision:" + wall
+        out.append(_Heading(path, poses.to(device), plan, wall is not None))
+    return out
+
+
+def _via_branches(
+    planner: MotionPlanner, current: torch.Tensor, heads: list[_Heading], cfg: PushConfig
+) -> list[list[torch.Tensor]]:
+    """Up to `ik_branches` IK branches at each heading's via pose, nearest first, solved as
+    one batch; a heading without any gets the refusal ('unreachable', 'joint_limits')."""
+    if not heads:
+        return []
+    via = torch.stack([h.poses[0] for h in heads])
+    out = []
+    for h, (candidates, reason) in zip(heads, planner.ik_candidates_batch(current, via, PUSH_TIP)):
+        if len(candidates) == 0:
+            h.plan.reason = reason
+        out.append(_branches(candidates, cfg.ik_branches))
+    return out
+
+
+def _path_solutions(planner: MotionPlanner, heads: list[_Heading]) -> list[IKResult | None]:
+    """Closed-form solutions of each heading's tool path (after the via pose), all paths in
+    one batch (None each for the iterative reference, which follows a branch instead)."""
+    if planner.cfg.ik != "analytic" or not heads:
+        return [None] * len(heads)
+    # The iterative reference's tolerances (1 mm, 0.01 rad): next to the wrist singularity
+    # (q5 = 0) the float32 poses pin q4 and q6 down only to about 1e-4 rad.
+    sol = planner.kin[PUSH_TIP].analytic_ik(torch.cat([h.poses[1:] for h in heads]), tol=1e-3)
+    parts = [
+        t.split([len(h.poses) - 1 for h in heads])
+        for t in (sol.qpos, sol.pos_error, sol.rot_error, sol.converged)
+    ]
+    return [IKResult(*p) for p in zip(*parts)]
+
+
+def _joint_path(
+    planner: MotionPlanner,
+    branch: _Branch,
+    poses: torch.Tensor,
+    sol: IKResult | None,
+    cfg: PushConfig,
+) -> _Branch:
+    """The branch's joint path along `poses[1:]`, tracked through their closed-form
+    solutions `sol` (None: by the iterative reference), checked for limits and continuity."""
+    kin = planner.kin[PUSH_TIP]
+    q_via = branch.q_via
+    if sol is None:
+        q_in = _follow(planner, q_via, poses[1:], cfg.ik_chunk)
+    else:
+        q_in = _track(planner, q_via, poses[1:], sol)
+    if q_in is None:
+        branch.reason = "unreachable"
+    elif not bool(kin.within_limits(q_in).all()):
+        branch.reason = "joint_limits"
+    else:
+        full = torch.cat([q_via[None], q_in])
+        if float((full[1:] - full[:-1]).abs().max()) > MAX_JOINT_STEP:
+            branch.reason = "discontinuous"
+        else:
+            branch.full = full
+    return branch
+
+
+def _inside_checks(
+    planner: MotionPlanner,
+    heads: list[_Heading],
+    branches: list[_Branch],
+    static: CollisionWorld,
+) -> None:
+    """The in-shelf paths of the branches still ok, in one batch: against the shelf's boards
+    and walls, and the arm against itself. The gripper body clears the board by the tool
+    height (`PushConfig.validate`); its conservative spheres would touch it, so only the
+    other links are checked against it."""
+    live = [b for b in branches if b.reason == "ok"]
+    if not live:
+        return
+    inside = [b.full[heads[b.heading].path.n_descent :] for b in live]
+    kin = planner.kin[PUSH_TIP]
+    poses = kin.link_poses(torch.cat(inside))
+    centers, radii = kin._spheres_at(poses)
+    walls = static.without("board")
+    verdicts = planner.paths_collision(inside, walls, 0.0, poses, (centers, radii))
+    board = static.without(*[n for n in static.names if n != "board"])
+    arm = kin.sphere_link != LINKS.index("gripper")
+    low = (board.clearance(centers[:, arm], radii[arm]) < 0.0).flatten(1).any(dim=1)
+    on_board = [bool(x.any()) for x in low.split([len(q) for q in inside])]
+    for b, (hit, reason), touches in zip(live, verdicts, on_board):
+        if hit:
+            b.reason = reason
+        elif touches:
+            b.reason = "collision:board"
+
+
+def _transits(
     planner: MotionPlanner,
     current: torch.Tensor,
-    q_via: torch.Tensor,
-    descent: torch.Tensor,
+    heads: list[_Heading],
+    branches: list[_Branch],
     world: CollisionWorld,
     home: _Detour | None,
-) -> tuple[torch.Tensor | None, str]:
-    """Collision-free joint path current -> via -> pre-approach pose (checked against
-    everything: it is executed kinematically), through `home` when the direct one collides."""
-    transit = torch.cat([planner.dense_path(current, q_via), descent])
-    hit, reason = planner.path_collision(transit, world)
-    if hit and home is not None:
-        # From some camera views the straight line clips the shelf: go through home.
-        first = home.first_leg(planner, current, world)
-        via_home = planner.dense_path(home.home.to(current.device).float(), q_via)
-        rest = torch.cat([via_home, descent])
-        transit = torch.cat([first, rest])
-        # A free first leg adds no hit: the verdict (and first obstacle) is the rest's.
-        hit, reason = planner.path_collision(rest if home.free else transit, world)
-    return (None, reason) if hit else (transit, "ok")
+) -> None:
+    """Collision-free joint paths current -> via -> pre-approach pose for the branches still
+    ok (checked against everything, in one batch: they are executed kinematically), through
+    `home` where the direct one collides."""
+    live = [b for b in branches if b.reason == "ok"]
+    descent = [b.full[1 : heads[b.heading].path.n_descent + 1] for b in live]
+    direct = [torch.cat([planner.dense_path(current, b.q_via), d]) for b, d in zip(live, descent)]
+    retry = []
+    for k, (b, path, (hit, reason)) in enumerate(
+        zip(live, direct, planner.paths_collision(direct, world))
+    ):
+        b.transit, b.reason = (None, reason) if hit else (path, "ok")
+        if hit and home is not None:
+            retry.append(k)
+    if not retry:
+        return
+    # From some camera views the straight line clips the shelf: go through home.
+    first = home.first_leg(planner, current, world)
+    start = home.home.to(current.device).float()
+    rest = [torch.cat([planner.dense_path(start, live[k].q_via), descent[k]]) for k in retry]
+    # A free first leg adds no hit: the verdict (and first obstacle) is the rest's.
+    checked = rest if home.free else [torch.cat([first, r]) for r in rest]
+    for k, r, (hit, reason) in zip(retry, rest, planner.paths_collision(checked, world)):
+        live[k].transit, live[k].reason = (None, reason) if hit else (torch.cat([first, r]), "ok")
 
 
-def _inside_collision(
-    planner: MotionPlanner, inside: torch.Tensor, static: CollisionWorld
-) -> tuple[bool, str]:
-    """The in-shelf path against the shelf's boards and walls, and the arm against itself.
-    The gripper body clears the board by the tool height (`PushConfig.validate`); its
-    conservative spheres would touch it, so only the other links are checked against it."""
-    hit, reason = planner.path_collision(inside, static.without("board"), margin=0.0)
-    if hit:
-        return hit, reason
-    board = static.without(*[n for n in static.names if n != "board"])
-    centers, radii = planner.kin[PUSH_TIP].spheres(inside)
-    arm = planner.kin[PUSH_TIP].sphere_link != LINKS.index("gripper")
-    if bool((board.clearance(centers[:, arm], radii[arm]) < 0.0).any()):
-        return True, "collision:board"
-    return False, "ok"
+def _plan_headings(
+    planner: MotionPlanner,
+    current: torch.Tensor,
+    start: list[torch.Tensor],
+    end: list[torch.Tensor],
+    yaws: list[float],
+    roll: int,
+    world: CollisionWorld,
+    static: CollisionWorld,
+    cfg: PushConfig,
+    shelf: ShelfGeometry,
+    home: _Detour | None,
+) -> list[PushPlan]:
+    """Plan candidates, each at one heading, as one batch: tool paths and IK of all, then
+    branch by branch (nearest first) the joint paths, in-shelf checks and transits of the
+    headings still without a feasible plan. A heading takes its first branch that passes
+    every check, else its first branch's refusal."""
+    heads = _headings(start, end, yaws, roll, cfg, shelf, planner.kin[PUSH_TIP].device)
+    live = [h for h in heads if not h.refused]
+    tried = _via_branches(planner, current, live, cfg)
+    sols = _path_solutions(planner, live)
+    for r in range(cfg.ik_branches):
+        todo = [k for k, h in enumerate(live) if not h.plan.feasible and r < len(tried[k])]
+        branches = [
+            _joint_path(planner, _Branch(k, tried[k][r]), live[k].poses, sols[k], cfg) for k in todo
+        ]
+        _inside_checks(planner, live, branches, static)
+        _transits(planner, current, live, branches, world, home)
+        for b in branches:
+            h = live[b.heading]
+            if b.reason == "ok":
+                n_enter = 1 + h.path.n_enter
+                h.plan.feasible, h.plan.reason = True, "ok"
+                h.plan.transit, h.plan.inside = b.transit, b.full[h.path.n_descent :]
+                h.plan.stroke = (n_enter - 1, n_enter + h.path.n_stroke)
+            elif r == 0:
+                h.plan.reason = b.reason
+    return [h.plan for h in heads]
+
+
+def plan_pushes(
+    planner: MotionPlanner,
+    current: torch.Tensor,
+    start: list[torch.Tensor],
+    direction: list[torch.Tensor],
+    length: list[float],
+    world: CollisionWorld,
+    static: CollisionWorld,
+    cfg: PushConfig,
+    shelf: ShelfGeometry,
+    home: torch.Tensor | None = None,
+    roll: int = 0,
+) -> list[PushPlan]:
+    """Plan P pushes (starts and directions [2], lengths) from one configuration, each as
+    `plan_push` would: heading by heading (`entry_headings`), the candidates still without a
+    feasible plan are planned as one batch; the first feasible heading wins, else the first
+    heading's refusal. Runs on the planner's device."""
+    cfg.validate()
+    start = [s.float().cpu() for s in start]
+    direction = [d.float().cpu() for d in direction]
+    for s, d, n in zip(start, direction, length, strict=True):
+        validate_push(s, d, float(n), roll, cfg, shelf)
+    unit = [d / d.norm() for d in direction]
+    end = [s + float(n) * d for s, d, n in zip(start, unit, length)]
+    current = current.to(planner.kin[PUSH_TIP].device).float()
+    detour = None if home is None else _Detour(home)
+    headings = [entry_headings(d, cfg) for d in unit]
+    plans: list[PushPlan | None] = [None] * len(unit)
+    first: list[PushPlan | None] = [None] * len(unit)
+    for h in range(max((len(y) for y in headings), default=0)):
+        todo = [i for i, y in enumerate(headings) if plans[i] is None and h < len(y)]
+        done = _plan_headings(
+            planner,
+            current,
+            [start[i] for i in todo],
+            [end[i] for i in todo],
+            [headings[i][h] for i in todo],
+            roll,
+            world,
+            static,
+            cfg,
+            shelf,
+            detour,
+        )
+        for i, plan in zip(todo, done):
+            plans[i] = plan if plan.feasible else None
+            first[i] = first[i] or plan
+    return [p or f for p, f in zip(plans, first)]
 
 
 def plan_push(
@@ -549,23 +686,20 @@ def plan_push(
     wins (else the first heading's refusal). IK along the whole tool path (closed form, one
     batch per heading; `MotionConfig.ik="iterative"`: the damped-least-squares reference),
     collision checks against the shelf, continuity. `home`: a configuration to route the
-    transit through when the direct one collides."""
-    cfg.validate()
-    start, direction = start.float().cpu(), direction.float().cpu()
-    validate_push(start, direction, float(length), roll, cfg, shelf)
-    d = direction / direction.norm()
-    end = start + float(length) * d
-    current = current.to(planner.kin[PUSH_TIP].device).float()
-    first = None
-    detour = None if home is None else _Detour(home)
-    for yaw in entry_headings(d, cfg):
-        plan = _plan_heading(
-            planner, current, start, end, yaw, roll, world, static, cfg, shelf, detour
-        )
-        if plan.feasible:
-            return plan
-        first = first or plan
-    return first
+    transit through when the direct one collides (`plan_pushes` of one candidate)."""
+    return plan_pushes(
+        planner,
+        current,
+        [start],
+        [direction],
+        [float(length)],
+        world,
+        static,
+        cfg,
+        shelf,
+        home,
+        roll,
+    )[0]
 
 
 @dataclass

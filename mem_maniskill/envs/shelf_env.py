@@ -21,7 +21,13 @@ from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement, sample_layout
 from mem_maniskill.envs.motion import ArmMove, MotionConfig, MotionPlanner
-from mem_maniskill.envs.pushing import PushConfig, PushPlan, PushResult, plan_push
+from mem_maniskill.envs.pushing import (
+    PushConfig,
+    PushPlan,
+    PushResult,
+    plan_pushes,
+    validate_push,
+)
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
 from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
 from mem_maniskill.geometry.camera import look_at_pose
@@ -492,12 +498,19 @@ class MEMShelfEnv(BaseEnv):
     ) -> PushPlan:
         """Plan (not execute) a push of env `env_index`: start (x, y), direction (x, y), length,
         tool roll (0: fingers side by side, 90: stacked)."""
-        return plan_push(
+        return self.plan_pushes([start], [direction], [length], env_index, roll)[0]
+
+    def plan_pushes(
+        self, start, direction, length, env_index: int = 0, roll: int = 0
+    ) -> list[PushPlan]:
+        """Plan (not execute) P candidate pushes of env `env_index` from its current state as
+        one batch (P starts, directions (x, y) and lengths): each plan is `plan_push`'s."""
+        return plan_pushes(
             self._planner,
             self.agent.robot.get_qpos()[env_index],
-            torch.as_tensor(start, dtype=torch.float32),
-            torch.as_tensor(direction, dtype=torch.float32),
-            float(length),
+            [torch.as_tensor(s, dtype=torch.float32) for s in start],
+            [torch.as_tensor(d, dtype=torch.float32) for d in direction],
+            [float(n) for n in length],
             self.collision_world(env_index),
             self._static_world,
             self.push_config,
@@ -511,10 +524,40 @@ class MEMShelfEnv(BaseEnv):
     ) -> bool:
         """Whether `plan_push` finds the push feasible; a push it rejects as invalid input
         (ValueError: off the board, a zero direction, a length out of range) is infeasible."""
-        try:
-            return self.plan_push(start, direction, length, env_index, roll).feasible
-        except ValueError:
-            return False
+        return self.pushes_feasible([start], [direction], [length], env_index, roll)[0]
+
+    def pushes_feasible(
+        self, start, direction, length, env_index: int = 0, roll: int = 0
+    ) -> list[bool]:
+        """`push_feasible` of P candidates (P starts, directions and lengths), the valid ones
+        planned as one batch (`plan_pushes`)."""
+        valid = []
+        for s, d, n in zip(start, direction, length):
+            try:
+                validate_push(
+                    torch.as_tensor(s, dtype=torch.float32),
+                    torch.as_tensor(d, dtype=torch.float32),
+                    float(n),
+                    roll,
+                    self.push_config,
+                    self.task_config.shelf,
+                )
+                valid.append(True)
+            except ValueError:
+                valid.append(False)
+        keep = [i for i, v in enumerate(valid) if v]
+        if not keep:
+            return valid
+        plans = self.plan_pushes(
+            [start[i] for i in keep],
+            [direction[i] for i in keep],
+            [length[i] for i in keep],
+            env_index,
+            roll,
+        )
+        for i, plan in zip(keep, plans):
+            valid[i] = plan.feasible
+        return valid
 
     def execute_push(
         self,

@@ -56,6 +56,11 @@ class Belief:
     def num_classes(self) -> int:
         return self.lam.shape[1]
 
+    @classmethod
+    def cat(cls, beliefs: list[Belief]) -> Belief:
+        """The beliefs' batches concatenated, in order."""
+        return cls(*(torch.cat([getattr(b, k) for b in beliefs]) for k in ("alpha", "beta", "lam")))
+
     def clone(self) -> Belief:
         return Belief(self.alpha.clone(), self.beta.clone(), self.lam.clone())
 

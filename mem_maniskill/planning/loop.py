@@ -218,7 +218,7 @@ class _Episode:
                 informed = replace(cfg.informed, variant=method.variant)
                 self.sampler = InformedPushSampler(self.grid, informed)
         self.selector = ActionSelector(
-            shelf, self.grid, predictor, self.u.push_config, cfg.selector, view_policy
+            shelf, self.grid, predictor, self.u.push_config, cfg.selector, view_policy, cfg.device
         )
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()

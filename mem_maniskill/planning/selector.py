@@ -26,7 +26,7 @@ from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import Push
-from mem_maniskill.planning.vig import VIGConfig, vig
+from mem_maniskill.planning.vig import ViewGains, VIGConfig, dense_vig, vig
 
 
 def _selector_vig() -> VIGConfig:
@@ -43,6 +43,9 @@ class SelectorConfig:
     """Ray casting of VIG_nbv and VIG_push (coarser than view ranking: one pass per push)."""
     push_candidates: int = 3
     """Feasible push candidates evaluated per step."""
+    batched: bool = True
+    """Predict and score all candidates at once (rays of the fixed views cast once); False:
+    one candidate at a time with dense visibility maps, the reference (`mem bench plan`)."""
 
     def validate(self) -> None:
         if self.delta_view <= 0:
@@ -63,6 +66,11 @@ class PushOption:
     """Fixed-set index of the best view on the predicted belief (-1: the policy's view)."""
 
 
+def _element(belief: Belief, i: int) -> Belief:
+    """Batch element i of a belief, as a batch of one."""
+    return Belief(belief.alpha[i : i + 1], belief.beta[i : i + 1], belief.lam[i : i + 1])
+
+
 class ActionSelector:
     """Scores push candidates and decides between the proposed view and the best push."""
 
@@ -74,6 +82,7 @@ class ActionSelector:
         push_config: PushConfig,
         config: SelectorConfig | None = None,
         view_policy: Callable[[Belief], tuple[torch.Tensor, torch.Tensor]] | None = None,
+        device: str | torch.device = "cpu",
     ):
         self.view_policy = view_policy
         self.cfg = config or SelectorConfig()
@@ -81,19 +90,43 @@ class ActionSelector:
         self.shelf, self.grid = shelf, grid
         self.predictor = predictor
         self.push_config = push_config
-        self.poses = look_at_pose(*fixed_views(shelf))
+        self.poses = look_at_pose(*fixed_views(shelf)).to(device)
+        self._fixed_gains: ViewGains | None = None
+        if self.cfg.batched and predictor is not None and view_policy is None:
+            self._fixed_gains = ViewGains(self.poses, grid, self.cfg.vig)  # before any step
 
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
         """VIG of one view (the proposed one) on the current belief."""
         pose = look_at_pose(position.reshape(1, 3).float(), target.reshape(1, 3).float())
         return float(vig(belief.occupancy_prob()[:1], pose, self.grid, self.cfg.vig)[0, 0])
 
+    def fixed_view_gains(self, belief: Belief) -> torch.Tensor:
+        """[B, V] VIG of the fixed views on each map of `belief` (batched: one pass over
+        maps x views x rays; reference: one dense visibility pass per map)."""
+        p = belief.occupancy_prob()
+        if self.cfg.batched:
+            if self._fixed_gains is None:  # the fixed set's rays, cast once
+                self._fixed_gains = ViewGains(self.poses, self.grid, self.cfg.vig)
+            return self._fixed_gains(p)
+        return torch.stack([dense_vig(m, self.poses, self.grid, self.cfg.vig) for m in p])
+
     def best_view_gain(self, belief: Belief) -> float:
         """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief (with
         a view policy: the VIG of the policy's view)."""
         if self.view_policy is not None:
             return self.view_gain(belief, *self.view_policy(belief))
-        return float(vig(belief.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig).max())
+        return float(self.fixed_view_gains(_element(belief, 0)).max())
+
+    def predict(self, belief: Belief, pushes: list[Push]) -> Belief:
+        """Predicted post-push beliefs [P] of the candidates (manipulation CNABU): one
+        forward pass (batched), or one per candidate (reference)."""
+        swept = []
+        for push in pushes:
+            yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
+            swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
+        if self.cfg.batched:
+            return self.predictor.predict_pushes(_element(belief, 0), swept)[0]
+        return Belief.cat([self.predictor.predict(_element(belief, 0), s)[0] for s in swept])
 
     def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
         """Predicted belief and VIG_push of each push candidate."""
@@ -101,19 +134,17 @@ class ActionSelector:
             return []
         if self.predictor is None:
             raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
-        options = []
-        for push in pushes:
-            yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
-            swept = swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf)
-            predicted, _ = self.predictor.predict(belief, swept)
-            if self.view_policy is not None:
-                gain = self.view_gain(predicted, *self.view_policy(predicted))
-                options.append(PushOption(push, predicted, gain, -1))
-                continue
-            gains = vig(predicted.occupancy_prob()[:1], self.poses, self.grid, self.cfg.vig)[0]
-            best = int(gains.argmax())
-            options.append(PushOption(push, predicted, float(gains[best]), best))
-        return options
+        predicted = self.predict(belief, pushes)
+        beliefs = [_element(predicted, i) for i in range(len(pushes))]
+        if self.view_policy is not None:
+            gains = [self.view_gain(b, *self.view_policy(b)) for b in beliefs]
+            return [PushOption(p, b, g, -1) for p, b, g in zip(pushes, beliefs, gains)]
+        gains = self.fixed_view_gains(predicted).cpu()
+        best = gains.argmax(dim=1).tolist()
+        return [
+            PushOption(p, b, float(gains[i, best[i]]), best[i])
+            for i, (p, b) in enumerate(zip(pushes, beliefs))
+        ]
 
     def choose(self, vig_nbv: float, options: list[PushOption]) -> PushOption | None:
         """The push to execute, or None for the view (VIG_nbv * Delta_view > every VIG_push)."""

@@ -6,15 +6,21 @@ the grid's box and sampled once per voxel length. A sample's visibility is the p
 face is the open front (the air before it is free); a ray entering through any other face
 comes through a board or wall and sees nothing. A voxel's visibility is the best over the
 view's rays, and the gain is the sum over voxels of occupancy entropy times visibility
-(paper Sec. III-D, after Marques et al.). `vig_reference` is a per-ray loop with the same
-definition.
+(paper Sec. III-D, after Marques et al.).
+
+`ViewGains` casts a view set's rays once and scores batches of maps over them (the push
+selector's candidates x views x rays in one pass); `visibility` gives the dense per-voxel
+maps (the two-step look-ahead), `dense_vig` the gain from them and `vig_reference` a per-ray
+loop, both with the same definition.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 
 import torch
+import torch.nn.functional as F
 
 from mem_maniskill.envs.config import WristCamera
 from mem_maniskill.mapping.grid import GridSpec
@@ -78,27 +84,34 @@ def _clip_to_grid(
     return t_in, t_out, front & (dirs[..., 1] > 0) & (t_out > t_in)
 
 
-def visibility(
-    p_occ: torch.Tensor, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig
-) -> torch.Tensor:
-    """Per-voxel visibility [V, X, Y, Z] from each view for one occupancy map [X, Y, Z].
+@dataclass
+class RayChunk:
+    """The samples of the rays of a few views: sample k of ray m lies in voxel `voxel[m, k]`
+    (linear index; `num_voxels` past the ray's end), ray m belongs to view `view[m]`. Only
+    rays entering through the open front are kept."""
 
-    Rays are clipped to the grid's box and sampled every voxel length from the entry point
-    (the air in front of the shelf is free), so no sample is spent outside the map.
-    """
-    dev = p_occ.device
+    voxel: torch.Tensor
+    """[M, K] long."""
+    view: torch.Tensor
+    """[M] long, indices into the whole view set."""
+
+
+def ray_chunks(
+    cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig, device: torch.device | str
+) -> Iterator[RayChunk]:
+    """The rays of `cfg.chunk` views at a time, clipped to the grid's box and sampled every
+    voxel length from the entry point (the air in front of the shelf is free), so no sample
+    is spent outside the map. Depends on the poses only, not on a map."""
     n = grid.num_voxels
-    flat = p_occ.reshape(-1)
     step = grid.voxel_size
-    origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=dev)
-    upper = torch.as_tensor(grid.shape, dtype=torch.float32, device=dev) - 0.5
-    out = []
+    origin = torch.as_tensor(grid.origin, dtype=torch.float32, device=device)
+    upper = torch.as_tensor(grid.shape, dtype=torch.float32, device=device) - 0.5
     for c in range(0, cam_to_world.shape[0], cfg.chunk):
-        pose = cam_to_world[c : c + cfg.chunk].to(dev).float()
+        pose = cam_to_world[c : c + cfg.chunk].to(device).float()
         dirs = _ray_directions(pose, cfg)  # [v, R, 3]
         t_in, t_out, ok = _clip_to_grid(pose[:, :3, 3], dirs, grid, cfg)
         span = torch.where(ok, t_out - t_in, torch.zeros_like(t_in))
-        k = torch.arange(max(1, int(torch.ceil(span.max() / step))), device=dev)
+        k = torch.arange(max(1, int(torch.ceil(span.max() / step))), device=device)
         t = t_in[..., None] + (k + 0.5) * step  # [v, R, K]
         valid = ok[..., None] & ((k + 0.5) * step <= span[..., None])
         # Sample points in voxel units; floor of the clamped coordinates, combined in float
@@ -108,18 +121,101 @@ def visibility(
         )
         q = torch.floor(torch.minimum(q.clamp_(min=0), upper))
         lin = ((q[..., 0] * grid.shape[1] + q[..., 1]) * grid.shape[2] + q[..., 2]).long()
-        p = torch.where(valid, flat[lin], torch.zeros((), device=dev))
-        trans = torch.cumprod(1 - p, dim=-1)
-        vis = torch.cat([torch.ones_like(trans[..., :1]), trans[..., :-1]], dim=-1)
-        v = pose.shape[0]
-        best = torch.zeros(v, n, device=dev)
-        sel = valid.reshape(v, -1)
-        rows = torch.arange(v, device=dev)[:, None].expand_as(sel)
-        best.view(-1).scatter_reduce_(
-            0, (rows * n + lin.reshape(v, -1))[sel], vis.reshape(v, -1)[sel], reduce="amax"
-        )
-        out.append(best.view(v, *grid.shape))
-    return torch.cat(out)
+        lin = torch.where(valid, lin, n)
+        views = torch.arange(c, c + pose.shape[0], device=device)[:, None].expand_as(ok)
+        # A ray's samples are a prefix: K shrinks to the longest kept ray's.
+        keep = int(valid.sum(-1).max()) if bool(ok.any()) else 1
+        yield RayChunk(lin[ok][:, : max(1, keep)], views[ok])
+
+
+def _ray_visibility(p_ext: torch.Tensor, voxel: torch.Tensor) -> torch.Tensor:
+    """Visibility [B, M, K] of each sample: the product of (1 - p_occ) of the samples before
+    it on its ray, for maps p_ext [B, num_voxels + 1] (the last entry 0: past a ray's end)."""
+    p = torch.index_select(p_ext, 1, voxel.reshape(-1)).view(-1, *voxel.shape)
+    trans = torch.cumprod(1 - p, dim=-1)
+    return torch.cat([torch.ones_like(trans[..., :1]), trans[..., :-1]], dim=-1)
+
+
+def _pad_free(p: torch.Tensor) -> torch.Tensor:
+    """[B, N] -> [B, N + 1] with a free, certain last entry (where rays have ended)."""
+    return torch.cat([p, torch.zeros_like(p[:, :1])], dim=1)
+
+
+def visibility(
+    p_occ: torch.Tensor, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig
+) -> torch.Tensor:
+    """Per-voxel visibility [V, X, Y, Z] from each view for one occupancy map [X, Y, Z]: the
+    best over the view's rays."""
+    dev = p_occ.device
+    n = grid.num_voxels
+    p_ext = _pad_free(p_occ.reshape(1, -1).float())
+    best = torch.zeros(cam_to_world.shape[0], n + 1, device=dev)
+    for rays in ray_chunks(cam_to_world, grid, cfg, dev):
+        vis = _ray_visibility(p_ext, rays.voxel)[0]
+        idx = rays.view[:, None] * (n + 1) + rays.voxel
+        best.view(-1).scatter_reduce_(0, idx.reshape(-1), vis.reshape(-1), reduce="amax")
+    return best[:, :n].reshape(-1, *grid.shape)
+
+
+def _by_length(chunks: list[RayChunk], num_voxels: int, rays: int = 4096) -> list[RayChunk]:
+    """The same rays regrouped by their number of samples, `rays` per group, each group cut
+    to its longest ray: a group's padding is then a few samples, not the chunk's longest."""
+    width = max(r.voxel.shape[1] for r in chunks)
+    voxel = torch.cat(
+        [F.pad(r.voxel, (0, width - r.voxel.shape[1]), value=num_voxels) for r in chunks]
+    )
+    view = torch.cat([r.view for r in chunks])
+    order = torch.argsort((voxel < num_voxels).sum(-1), stable=True)
+    out = []
+    for idx in order.split(rays):
+        k = max(1, int((voxel[idx[-1]] < num_voxels).sum()))
+        out.append(RayChunk(voxel[idx, :k].contiguous(), view[idx]))
+    return out
+
+
+class ViewGains:
+    """VIG of a fixed set of views for batches of occupancy maps.
+
+    The rays are cast once, and each sample's (view, voxel) pair gets a slot number, so a
+    batch of maps costs one gather, one cumulative product and one scatter over the samples
+    (candidates x views x rays x samples in one tensor op per chunk of views) instead of a
+    dense [V, voxels] visibility map per map. Runs on the poses' device.
+    """
+
+    def __init__(self, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig | None = None):
+        self.cfg = cfg or VIGConfig()
+        if cam_to_world.ndim != 3 or cam_to_world.shape[1:] != (4, 4):
+            raise ValueError(f"cam_to_world: expected [V, 4, 4], got {tuple(cam_to_world.shape)}")
+        self.grid = grid
+        self.num_views = cam_to_world.shape[0]
+        self.device = cam_to_world.device
+        n = grid.num_voxels
+        self.chunks = _by_length(list(ray_chunks(cam_to_world, grid, self.cfg, self.device)), n)
+        keys = torch.cat([(r.view[:, None] * (n + 1) + r.voxel).reshape(-1) for r in self.chunks])
+        unique, slots = torch.unique(keys, return_inverse=True)
+        sizes = [r.voxel.numel() for r in self.chunks]
+        self.slots = [s.view_as(r.voxel) for s, r in zip(slots.split(sizes), self.chunks)]
+        self.slot_voxel = unique % (n + 1)
+        """Voxel of each slot (num_voxels: past a ray's end, where the entropy is 0)."""
+        self.slot_view = unique // (n + 1)
+
+    def __call__(self, p_occ: torch.Tensor, known: torch.Tensor | None = None) -> torch.Tensor:
+        """Gains [B, V] for maps p_occ [B, X, Y, Z]; `known` [B, X, Y, Z] in [0, 1] discounts
+        voxels already expected to be seen (the two-step value's second view)."""
+        if p_occ.ndim != 4 or tuple(p_occ.shape[1:]) != self.grid.shape:
+            raise ValueError(f"p_occ: expected [B, *{self.grid.shape}], got {tuple(p_occ.shape)}")
+        p = p_occ.to(self.device).float().flatten(1)
+        h = entropy(p)
+        if known is not None:
+            h = h * (1 - known.to(self.device).float().flatten(1))
+        p_ext, h_ext = _pad_free(p), _pad_free(h)
+        best = torch.zeros(p.shape[0], len(self.slot_view), device=self.device)
+        for rays, slots in zip(self.chunks, self.slots):
+            vis = _ray_visibility(p_ext, rays.voxel).flatten(1)
+            best.scatter_reduce_(1, slots.reshape(1, -1).expand_as(vis), vis, reduce="amax")
+        gains = torch.zeros(p.shape[0], self.num_views, device=self.device)
+        weight = torch.index_select(h_ext, 1, self.slot_voxel)
+        return gains.index_add_(1, self.slot_view, best * weight)
 
 
 def vig(
@@ -129,24 +225,24 @@ def vig(
     cfg: VIGConfig | None = None,
     known: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """Gains [B, V] of V views for B occupancy maps p_occ [B, X, Y, Z].
+    """Gains [B, V] of V views for B occupancy maps p_occ [B, X, Y, Z] (`ViewGains`; build
+    one to reuse the cast rays for a fixed view set).
 
     `known` [B, X, Y, Z] in [0, 1] discounts voxels already expected to be seen (the
     two-step value uses the first view's visibility here).
     """
-    cfg = cfg or VIGConfig()
     if p_occ.ndim != 4:
         raise ValueError(f"p_occ: expected [B, X, Y, Z], got {tuple(p_occ.shape)}")
-    if cam_to_world.ndim != 3 or cam_to_world.shape[1:] != (4, 4):
-        raise ValueError(f"cam_to_world: expected [V, 4, 4], got {tuple(cam_to_world.shape)}")
-    gains = []
-    for b in range(p_occ.shape[0]):
-        h = entropy(p_occ[b])
-        if known is not None:
-            h = h * (1 - known[b])
-        vis = visibility(p_occ[b], cam_to_world, grid, cfg)
-        gains.append((vis * h).flatten(1).sum(-1))
-    return torch.stack(gains)
+    return ViewGains(cam_to_world.to(p_occ.device), grid, cfg)(p_occ, known)
+
+
+def dense_vig(
+    p_occ: torch.Tensor, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig
+) -> torch.Tensor:
+    """The same gains [V] for one map [X, Y, Z] from the dense visibility maps (`visibility`),
+    one map at a time: the reference of `ViewGains`' batched path."""
+    vis = visibility(p_occ, cam_to_world.to(p_occ.device), grid, cfg)
+    return (vis * entropy(p_occ)).flatten(1).sum(-1)
 
 
 def vig_reference(
