@@ -61,7 +61,8 @@ class BenchConfig:
     """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves
     (planner vs the reference planner); vig: batched VIG of the 300 fixed views vs a per-ray
     reference; plan: view-selection, push-selection and iteration seconds of every method on
-    one scene; nbv-env: MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling)."""
+    one scene, push selection also against its per-candidate reference; nbv-env:
+    MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling)."""
     frames: int = 10
     """Frames (fusion) or camera moves and push plans (env) to time; vig: reference views =
     frames // 5; nbv-env: steps per process."""
@@ -70,6 +71,9 @@ class BenchConfig:
     seed: int = 3
     budget: int = 8
     """plan: steps per method."""
+    methods: tuple[str, ...] = ()
+    """plan: only these methods (default: all); each pushing one also runs with the
+    per-candidate reference push selection."""
     policy: Path | None = None
     """nbv-env: also time view selection by this trained policy (a SAC .zip); plan: the
     policy file of the RL methods (default: the shipped ones, skipped when missing)."""

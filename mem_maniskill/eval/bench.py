@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -237,38 +238,76 @@ def bench_vig(cfg) -> dict:
     }
 
 
+def _same_selections(steps: list[dict], reference: list[dict]) -> tuple[bool, float]:
+    """Whether two runs of one episode took the same actions, and the largest difference of
+    their push gains (VIG_push of every candidate, VIG_nbv of the best view)."""
+    same, diff = len(steps) == len(reference), 0.0
+    for a, b in zip(steps, reference):
+        same &= a["kind"] == b["kind"] and a.get("push") == b.get("push")
+        same &= len(a["vig_push"]) == len(b["vig_push"])
+        pairs = list(zip(a["vig_push"], b["vig_push"]))
+        if a["vig_best_view"] is not None and b["vig_best_view"] is not None:
+            pairs.append((a["vig_best_view"], b["vig_best_view"]))
+        diff = max([diff] + [abs(x - y) for x, y in pairs])
+    return bool(same), diff
+
+
 def bench_plan(cfg) -> dict:
-    """Mean view-selection, push-selection and iteration seconds of every mapping method on
-    scene `cfg.seed` over `cfg.budget` steps; ratios against POMDP-CNABU-Push (the paper's
-    reference pipeline) in the same run."""
+    """Mean view-selection, push-selection and iteration seconds of every mapping method (or
+    `cfg.methods`) on scene `cfg.seed` over `cfg.budget` steps; ratios against
+    POMDP-CNABU-Push (the paper's reference pipeline) in the same run. Each pushing method
+    runs again with the per-candidate push selection (`SelectorConfig(batched=False)`: push
+    plans, push CNABU and dense VIG one candidate at a time): its push-selection seconds, the
+    speedup, and whether both took the same actions with the same gains."""
+    from dataclasses import replace
+
     from mem_maniskill.planning.loop import METHODS, EpisodeConfig, run_episode
 
     ep = EpisodeConfig(device=cfg.device)
     if cfg.policy is not None:
         ep.policy = ep.privileged_policy = cfg.policy
+    for name in cfg.methods:
+        if name not in METHODS:
+            raise ValueError(f"methods: {name!r} is not a method; allowed {', '.join(METHODS)}")
     # The RL methods run when their policy files exist (shipped, or given with --policy).
     names = [
         n
-        for n in METHODS
+        for n in (cfg.methods or METHODS)
         if METHODS[n].views != "rl"
         or (ep.privileged_policy if METHODS[n].policy == "privileged" else ep.policy).is_file()
     ]
     env = make_shelf_env(camera_width=ep.camera_width, camera_height=ep.camera_height)
     out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}
-    out["skipped_without_policy_file"] = [n for n in METHODS if n not in names]
+    out["skipped_without_policy_file"] = [n for n in (cfg.methods or METHODS) if n not in names]
+    keys = ("view_selection_s", "push_selection_s", "iteration_s")
+    reference = replace(ep, selector=replace(ep.selector, batched=False))
     for name in names:
-        s = run_episode(cfg.seed, name, cfg.budget, ep, env).summary
-        out[name] = {
-            k: None if s[k] is None else round(s[k], 4)
-            for k in ("view_selection_s", "push_selection_s", "iteration_s")
-        } | {"steps": s["steps"], "num_pushes": s["num_pushes"]}
-    env.close()
-    ref = out["pomdp-cnabu-push"]
-    for name in names:
-        out[name]["ratio_vs_pomdp_cnabu_push"] = {
-            k: round(out[name][k] / ref[k], 3) if out[name][k] and ref[k] else None
-            for k in ("view_selection_s", "push_selection_s", "iteration_s")
+        log = run_episode(cfg.seed, name, cfg.budget, ep, env)
+        s = log.summary
+        out[name] = {k: None if s[k] is None else round(s[k], 4) for k in keys}
+        out[name] |= {"steps": s["steps"], "num_pushes": s["num_pushes"]}
+        if METHODS[name].pushes == "none":
+            continue
+        ref = run_episode(cfg.seed, name, cfg.budget, reference, env)
+        t, t_ref = s["push_selection_s"], ref.summary["push_selection_s"]
+        same, diff = _same_selections(log.steps, ref.steps)
+        out[name] |= {
+            "push_selection_s_per_step": [st["push_selection_s"] for st in log.steps],
+            "push_selection_s_reference": None if t_ref is None else round(t_ref, 4),
+            "push_selection_s_reference_per_step": [st["push_selection_s"] for st in ref.steps],
+            "push_selection_speedup": round(t_ref / t, 2) if t and t_ref else None,
+            "same_actions_as_reference": same,
+            "max_vig_diff_vs_reference": round(diff, 4),
         }
+    env.close()
+    if "pomdp-cnabu-push" in out:
+        ref = out["pomdp-cnabu-push"]
+        for name in names:
+            out[name]["ratio_vs_pomdp_cnabu_push"] = {
+                k: round(out[name][k] / ref[k], 3) if out[name][k] and ref[k] else None
+                for k in keys
+            }
+    out["load_average"] = [round(v, 2) for v in os.getloadavg()]
     return out
 
 

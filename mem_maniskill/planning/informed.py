@@ -32,7 +32,7 @@ from mem_maniskill.envs.pushing import FAN_DEG
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
-from mem_maniskill.planning.pushes import Push
+from mem_maniskill.planning.pushes import Push, all_feasible
 
 
 @dataclass
@@ -313,10 +313,11 @@ class InformedPushSampler:
         self,
         belief: Belief,
         count: int,
-        feasible: Callable[[Push], bool] = lambda p: True,
+        feasible: Callable[[list[Push]], list[bool]] = all_feasible,
         index: int = 0,
     ) -> list[Push]:
-        """Up to `count` feasible pushes, occluders of the best-scored targets first."""
+        """Up to `count` feasible pushes, occluders of the best-scored targets first (each
+        sector's candidates checked as one batch)."""
         if count < 1:
             raise ValueError(f"count={count}: must be >= 1")
         cfg, g = self.cfg, self.grid
@@ -341,7 +342,8 @@ class InformedPushSampler:
                 pushes = push_candidates(sector, inst, g, cfg)
                 st.sectors.append(sector)
                 st.candidates += pushes
-                ok = [p for p in pushes if _valid(p, g) and feasible(p)]
+                valid = [p for p in pushes if _valid(p, g)]
+                ok = [p for p, f in zip(valid, feasible(valid) if valid else []) if f]
                 st.feasible += ok
                 if ok:
                     break

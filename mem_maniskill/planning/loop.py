@@ -238,8 +238,11 @@ class _Episode:
         return None, tries
 
     def sample_pushes(self) -> list[Push]:
-        def feasible(p: Push) -> bool:
-            return self.u.push_feasible(p.start, p.direction, p.length)
+        def feasible(pushes: list[Push]) -> list[bool]:
+            args = ([p.start for p in pushes], [p.direction for p in pushes])
+            if self.cfg.selector.batched:  # IK and collision checks of all as one batch
+                return self.u.pushes_feasible(*args, [p.length for p in pushes])
+            return [self.u.push_feasible(p.start, p.direction, p.length) for p in pushes]
 
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 

@@ -95,11 +95,17 @@ class PushSampler(Protocol):
         self,
         belief: Belief,
         count: int,
-        feasible: Callable[[Push], bool] = ...,
+        feasible: Callable[[list[Push]], list[bool]] = ...,
         index: int = 0,
     ) -> list[Push]:
-        """Up to `count` pushes that `feasible` accepts, for env `index` of the belief."""
+        """Up to `count` pushes that `feasible` (verdicts of a batch of candidates, e.g.
+        `MEMShelfEnv.pushes_feasible`) accepts, for env `index` of the belief."""
         ...
+
+
+def all_feasible(pushes: list[Push]) -> list[bool]:
+    """The feasibility check that accepts every candidate."""
+    return [True] * len(pushes)
 
 
 class RandomPushSampler:
@@ -114,10 +120,12 @@ class RandomPushSampler:
         self,
         belief: Belief,
         count: int,
-        feasible: Callable[[Push], bool] = lambda p: True,
+        feasible: Callable[[list[Push]], list[bool]] = all_feasible,
         index: int = 0,
     ) -> list[Push]:
-        """Up to `count` feasible pushes (fewer when `max_tries` candidates run out)."""
+        """Up to `count` feasible pushes (fewer when `max_tries` candidates run out). Tries are
+        drawn and checked in batches of as many as are still missing: each batch holds only
+        tries a one-by-one loop would draw, so the pushes and the random stream are its."""
         if count < 1:
             raise ValueError(f"count={count}: must be >= 1")
         cfg, g = self.cfg, self.grid
@@ -133,20 +141,27 @@ class RandomPushSampler:
             return []
         to_world = np.array(g.origin[:2]) + (np.array([0.0, -pad]) + 0.5) * g.voxel_size
         out: list[Push] = []
-        for _ in range(cfg.max_tries):
-            s = starts[self.rng.randint(len(starts))]
-            nearest = targets[np.argmin(((targets - s) ** 2).sum(1))]
-            angle = math.atan2(*(nearest - s)[::-1]) + math.radians(
-                self.rng.uniform(-1, 1) * cfg.jitter_deg
-            )
-            start = to_world + s * g.voxel_size
-            push = Push(
-                (float(start[0]), float(start[1])),
-                (math.cos(angle), math.sin(angle)),
-                float(self.rng.uniform(cfg.min_length, cfg.max_length)),
-            )
-            if in_fan(push.direction, cfg.fan_deg) and feasible(push):
-                out.append(push)
-                if len(out) == count:
-                    break
+        tries = 0
+        while tries < cfg.max_tries and len(out) < count:
+            n = min(count - len(out), cfg.max_tries - tries)
+            batch = [self._draw(starts, targets, to_world) for _ in range(n)]
+            tries += n
+            batch = [p for p in batch if in_fan(p.direction, cfg.fan_deg)]
+            out += [p for p, ok in zip(batch, feasible(batch) if batch else []) if ok]
         return out
+
+    def _draw(self, starts: np.ndarray, targets: np.ndarray, to_world: np.ndarray) -> Push:
+        """One random try: a frontier start, pointed at the nearest occupied cell with jitter,
+        a uniform length."""
+        cfg, g = self.cfg, self.grid
+        s = starts[self.rng.randint(len(starts))]
+        nearest = targets[np.argmin(((targets - s) ** 2).sum(1))]
+        angle = math.atan2(*(nearest - s)[::-1]) + math.radians(
+            self.rng.uniform(-1, 1) * cfg.jitter_deg
+        )
+        start = to_world + s * g.voxel_size
+        return Push(
+            (float(start[0]), float(start[1])),
+            (math.cos(angle), math.sin(angle)),
+            float(self.rng.uniform(cfg.min_length, cfg.max_length)),
+        )

@@ -82,7 +82,7 @@ def test_picks_the_front_box_hiding_the_unknown_region_and_pushes_it_aside(varia
         assert 0.04 < side < 0.09
         assert 0.73 < p.start[1] < 0.84
     # every candidate is tried against the feasibility check; refusing all gives none
-    assert InformedPushSampler(GRID).sample(b, 3, feasible=lambda p: False) == []
+    assert InformedPushSampler(GRID).sample(b, 3, feasible=lambda ps: [False] * len(ps)) == []
 
 
 def test_sectors_avoid_the_wall_and_other_objects():

@@ -64,8 +64,8 @@ def test_pushes_fan_around_the_box_but_never_toward_the_robot():
 def test_feasibility_filter_and_empty_belief():
     b = _belief_with_box()
     sampler = RandomPushSampler(GRID, seed=0)
-    assert sampler.sample(b, 3, feasible=lambda p: False) == []
-    only_left = sampler.sample(b, 3, feasible=lambda p: p.direction[0] > 0.5)
+    assert sampler.sample(b, 3, feasible=lambda ps: [False] * len(ps)) == []
+    only_left = sampler.sample(b, 3, feasible=lambda ps: [p.direction[0] > 0.5 for p in ps])
     assert all(p.direction[0] > 0.5 for p in only_left)
     assert RandomPushSampler(GRID).sample(Belief.prior(GRID, 15), 2) == []
     with pytest.raises(ValueError, match="count"):
