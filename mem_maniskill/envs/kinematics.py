@@ -274,6 +274,12 @@ class UR5Kinematics:
         self.sphere_link = torch.tensor(owner, device=self.device)
         self._self_pairs = self._self_collision_pairs()
         self.sphere_cluster, self.cluster_centers, self.cluster_radii = self._clusters()
+        # The cluster pairs the self-collision pairs fall in, and each pair's (broad phase).
+        n = len(self.cluster_radii)
+        a, b = self._self_pairs
+        key = self.sphere_cluster[a] * n + self.sphere_cluster[b]
+        groups, self._pair_group = torch.unique(key, return_inverse=True)
+        self._cluster_pairs = (groups // n, groups % n)
         self.cluster_link = torch.zeros_like(self.cluster_radii, dtype=torch.long)
         self.cluster_link[self.sphere_cluster] = self.sphere_link
         self.dh = URDH.from_urdf(text)
@@ -376,9 +382,9 @@ class UR5Kinematics:
         a, b = self._self_pairs
         if broad_phase:
             cc, cr = self.cluster_spheres(poses)
-            gap = torch.cdist(cc, cc) - cr[:, None] - cr[None, :]
-            near = (gap < margin).any(dim=0)
-            keep = near[self.sphere_cluster[a], self.sphere_cluster[b]]
+            ca, cb = self._cluster_pairs
+            gap = (cc[:, ca] - cc[:, cb]).norm(dim=-1) - cr[ca] - cr[cb]
+            keep = (gap < margin).any(dim=0)[self._pair_group]
             a, b = a[keep], b[keep]
         d = (c[:, a] - c[:, b]).norm(dim=-1) - r[a] - r[b]
         return (d < margin).any(dim=-1)

@@ -18,6 +18,11 @@ of the gripper as it points into the shelf at the steepest reachable angle.
 Refused only for what a real controller refuses: no IK, joint limits, a discontinuous joint
 path, self-collision and the arm against the shelf's boards and walls (and, outside the shelf
 where the arm moves kinematically, against anything). Contact with objects is not checked.
+
+`plan_pushes` plans many candidates from one state as one batch, in phases (tool paths, IK
+of all via poses and all tool paths, joint paths, in-shelf checks, transits), heading by
+heading and branch by branch so that no more is checked than one at a time would; each plan
+is the one `plan_push` gives the candidate alone. Runs on the planner's device.
 """
 
 from __future__ import annotations

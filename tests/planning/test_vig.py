@@ -1,5 +1,6 @@
 """Volumetric information gain on hand-made beliefs; batched vs per-ray reference."""
 
+import pytest
 import torch
 
 from mem_maniskill.geometry.camera import look_at_pose
@@ -76,3 +77,28 @@ def test_walls_and_boards_are_opaque():
     front = ((0.0, 0.45, 0.1), (0.0, 0.9, 0.1))
     g = vig(p, _views([through_wall, from_above, front]), GRID, CFG)[0]
     assert float(g[0]) == 0.0 and float(g[1]) == 0.0 and float(g[2]) > 0
+
+
+def test_view_gains_of_a_batch_match_the_dense_path_map_by_map():
+    from mem_maniskill.geometry.views import fixed_views
+    from mem_maniskill.planning.vig import ViewGains, dense_vig, visibility
+
+    torch.manual_seed(1)
+    pos, tgt = fixed_views(ShelfGeometry())
+    poses = look_at_pose(pos[::7], tgt[::7])
+    cfg = VIGConfig(stride=24)
+    p = torch.rand(3, *GRID.shape) ** 2
+    p[1, :, 10:14, :12] = 0.97  # a wall of objects: occlusion
+    gains = ViewGains(poses, GRID, cfg)
+    g = gains(p)
+    assert g.shape == (3, len(poses)) and float(g.min()) >= 0 and float(g.max()) > 10
+    for b in range(3):
+        assert torch.allclose(g[b], dense_vig(p[b], poses, GRID, cfg), rtol=1e-5, atol=1e-3)
+    assert float((g[0] - g[1]).abs().max()) > 1.0  # the wall changes the gains
+    # Reused for another batch, with voxels known from the first view: as cast anew.
+    known = visibility(p[0], poses[:1], GRID, cfg).expand(2, -1, -1, -1)
+    again = gains(p[:2], known=known)
+    assert torch.allclose(again, vig(p[:2], poses, GRID, cfg, known=known), rtol=1e-5)
+    assert bool((again <= g[:2] + 1e-3).all()) and float((g[:2] - again).max()) > 1.0
+    with pytest.raises(ValueError, match="p_occ"):
+        gains(p[0])

@@ -1,0 +1,76 @@
+"""Push selection in batches against its per-candidate reference on a real scene: the same
+candidates, the same predicted beliefs, the same VIG_push (float tolerance), the same choice."""
+
+from dataclasses import replace
+
+import pytest
+import torch
+
+from mem_maniskill.cnabu.inference import (
+    load_observation_updater,
+    load_push_predictor,
+    view_update,
+)
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.geometry.views import view_sequence
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import FusionConfig
+from mem_maniskill.planning.informed import InformedPushSampler
+from mem_maniskill.planning.selector import ActionSelector, SelectorConfig
+
+SEED = 200003  # a hard test scene
+
+
+@pytest.fixture(scope="module")
+def mapped(shelf_env):
+    """The scene after three views of the fixed set, mapped by the observation CNABU."""
+    shelf_env.reset(seed=SEED)
+    u = shelf_env.unwrapped
+    updater = load_observation_updater()
+    fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
+    belief = Belief.prior(updater.grid, NUM_CLASSES)
+    views = view_sequence("fixed", u.task_config.shelf, SEED)
+    taken = 0
+    while taken < 3:
+        position, target = next(views)
+        done = view_update(u, updater, belief, position, target, fusion)
+        taken += done.evidence is not None
+        belief = done.belief
+    return u, updater.grid, belief
+
+
+def test_batched_selection_matches_the_per_candidate_reference(mapped):
+    u, grid, belief = mapped
+    sampler = InformedPushSampler(grid)
+    pushes = sampler.sample(belief, 3, lambda ps: u.pushes_feasible(*_args(ps)))
+    one_by_one = InformedPushSampler(grid).sample(
+        belief, 3, lambda ps: [u.push_feasible(p.start, p.direction, p.length) for p in ps]
+    )
+    assert len(pushes) >= 2 and pushes == one_by_one
+    predictor = load_push_predictor()
+    shelf, cfg = u.task_config.shelf, SelectorConfig()
+    batched = ActionSelector(shelf, grid, predictor, u.push_config, cfg)
+    reference = ActionSelector(shelf, grid, predictor, u.push_config, replace(cfg, batched=False))
+    new, ref = batched.evaluate_pushes(belief, pushes), reference.evaluate_pushes(belief, pushes)
+    for a, b in zip(new, ref, strict=True):
+        assert a.push == b.push
+        assert torch.allclose(a.belief.alpha, b.belief.alpha, rtol=1e-5, atol=1e-5)
+        assert torch.allclose(a.belief.lam, b.belief.lam, rtol=1e-5, atol=1e-5)
+        assert a.vig_push == pytest.approx(b.vig_push, rel=1e-5)
+        assert a.best_view == b.best_view
+    gains = [o.vig_push for o in new]
+    assert max(gains) > 0 and len(set(gains)) == len(gains)  # distinct predictions
+    vig_nbv = batched.best_view_gain(belief)
+    assert vig_nbv == pytest.approx(reference.best_view_gain(belief), rel=1e-5)
+    for delta in (1e-6, cfg.delta_view, 1e6):  # push, whatever wins, view
+        a = replace(cfg, delta_view=delta)
+        chosen = [
+            ActionSelector(shelf, grid, None, u.push_config, a).choose(vig_nbv, o)
+            for o in (new, ref)
+        ]
+        assert (chosen[0] is None) == (chosen[1] is None)
+        assert chosen[0] is None or chosen[0].push == chosen[1].push
+
+
+def _args(pushes):
+    return [p.start for p in pushes], [p.direction for p in pushes], [p.length for p in pushes]
