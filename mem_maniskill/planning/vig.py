@@ -173,13 +173,31 @@ def _by_length(chunks: list[RayChunk], num_voxels: int, rays: int = 4096) -> lis
     return out
 
 
+@dataclass
+class _GainChunk:
+    """A group of rays prepared for `ViewGains`: where each sample's entropy is read (its
+    voxel where it alone hits that voxel in its view, else `num_voxels`, entropy 0), and the
+    samples that share a (view, voxel) slot with others, whose best visibility is taken."""
+
+    rays: RayChunk
+    alone: torch.Tensor
+    """[M, K] long: the voxel of samples alone in their slot, else num_voxels."""
+    shared: torch.Tensor
+    """[N] long: flat positions (in [M * K]) of the samples sharing a slot."""
+    shared_slot: torch.Tensor
+    """[N] long: their slot among the shared slots."""
+
+
 class ViewGains:
     """VIG of a fixed set of views for batches of occupancy maps.
 
-    The rays are cast once, and each sample's (view, voxel) pair gets a slot number, so a
-    batch of maps costs one gather, one cumulative product and one scatter over the samples
-    (candidates x views x rays x samples in one tensor op per chunk of views) instead of a
-    dense [V, voxels] visibility map per map. Runs on the poses' device.
+    The rays are cast once, and each sample's (view, voxel) pair is a slot. A voxel counts
+    once per view with its best visibility: most slots hold one sample, whose entropy times
+    visibility adds to its view's gain directly; the few shared ones take the maximum over
+    their samples first. So a batch of maps costs a gather, a cumulative product and a
+    weighted sum over the samples (candidates x views x rays x samples in one tensor op per
+    group of rays) instead of a dense [V, voxels] visibility map per map. Runs on the poses'
+    device.
     """
 
     def __init__(self, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig | None = None):
@@ -190,14 +208,21 @@ class ViewGains:
         self.num_views = cam_to_world.shape[0]
         self.device = cam_to_world.device
         n = grid.num_voxels
-        self.chunks = _by_length(list(ray_chunks(cam_to_world, grid, self.cfg, self.device)), n)
-        keys = torch.cat([(r.view[:, None] * (n + 1) + r.voxel).reshape(-1) for r in self.chunks])
+        chunks = _by_length(list(ray_chunks(cam_to_world, grid, self.cfg, self.device)), n)
+        keys = torch.cat([(r.view[:, None] * (n + 1) + r.voxel).reshape(-1) for r in chunks])
         unique, slots = torch.unique(keys, return_inverse=True)
-        sizes = [r.voxel.numel() for r in self.chunks]
-        self.slots = [s.view_as(r.voxel) for s, r in zip(slots.split(sizes), self.chunks)]
-        self.slot_voxel = unique % (n + 1)
-        """Voxel of each slot (num_voxels: past a ray's end, where the entropy is 0)."""
-        self.slot_view = unique // (n + 1)
+        count = torch.bincount(slots, minlength=len(unique))
+        # Shared slots with a voxel (past a ray's end the entropy is 0), numbered compactly.
+        is_shared = (count > 1) & (unique % (n + 1) < n)
+        compact = torch.cumsum(is_shared, 0) - 1
+        self.shared_voxel = (unique % (n + 1))[is_shared]
+        self.shared_view = (unique // (n + 1))[is_shared]
+        self.chunks = []
+        for r, s in zip(chunks, slots.split([r.voxel.numel() for r in chunks])):
+            s = s.view_as(r.voxel)
+            alone = torch.where(count[s] == 1, r.voxel, n)
+            pos = torch.nonzero(is_shared[s].reshape(-1)).flatten()
+            self.chunks.append(_GainChunk(r, alone, pos, compact[s.reshape(-1)[pos]]))
 
     def __call__(self, p_occ: torch.Tensor, known: torch.Tensor | None = None) -> torch.Tensor:
         """Gains [B, V] for maps p_occ [B, X, Y, Z]; `known` [B, X, Y, Z] in [0, 1] discounts
@@ -209,13 +234,17 @@ class ViewGains:
         if known is not None:
             h = h * (1 - known.to(self.device).float().flatten(1))
         p_ext, h_ext = _pad_free(p), _pad_free(h)
-        best = torch.zeros(p.shape[0], len(self.slot_view), device=self.device)
-        for rays, slots in zip(self.chunks, self.slots):
-            vis = _ray_visibility(p_ext, rays.voxel).flatten(1)
-            best.scatter_reduce_(1, slots.reshape(1, -1).expand_as(vis), vis, reduce="amax")
-        gains = torch.zeros(p.shape[0], self.num_views, device=self.device)
-        weight = torch.index_select(h_ext, 1, self.slot_voxel)
-        return gains.index_add_(1, self.slot_view, best * weight)
+        b = p.shape[0]
+        gains = torch.zeros(b, self.num_views, device=self.device)
+        best = torch.zeros(b, len(self.shared_view), device=self.device)
+        for c in self.chunks:
+            vis = _ray_visibility(p_ext, c.rays.voxel)  # [B, M, K]
+            w = torch.index_select(h_ext, 1, c.alone.reshape(-1)).view_as(vis)
+            gains.index_add_(1, c.rays.view, (vis * w).sum(-1))
+            shared = torch.index_select(vis.flatten(1), 1, c.shared)
+            best.scatter_reduce_(1, c.shared_slot.expand(b, -1), shared, reduce="amax")
+        weight = torch.index_select(h_ext, 1, self.shared_voxel)
+        return gains.index_add_(1, self.shared_view, best * weight)
 
 
 def vig(
