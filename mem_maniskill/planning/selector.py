@@ -8,6 +8,10 @@ best push (whose predicted belief becomes the map). Both gains are the same maxi
 the same ray-casting config, so they are comparable. With a view policy (RL-CNABU-Push),
 both gains are instead the VIG of the view the policy picks on the current / predicted
 belief (paper Sec. III-D).
+
+The candidates are scored as one batch: one push-CNABU pass for all, and VIG of all
+candidates x fixed views over rays cast once (`ViewGains`). `SelectorConfig(batched=False)`
+is the per-candidate reference with the same results (float tolerance).
 """
 
 from __future__ import annotations
