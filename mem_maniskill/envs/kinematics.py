@@ -353,13 +353,13 @@ class UR5Kinematics:
         return self._spheres_at(self.link_poses(q))
 
     def _spheres_at(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        poses = link_poses[:, self.sphere_link]  # [M, S, 4, 4]
+        poses = torch.index_select(link_poses, 1, self.sphere_link)  # [M, S, 4, 4]
         c = (poses[..., :3, :3] @ self.sphere_centers[None, :, :, None])[..., 0] + poses[..., :3, 3]
         return c, self.sphere_radii
 
     def cluster_spheres(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Broad-phase cluster spheres [M, C, 3] in the base frame and radii [C]."""
-        poses = link_poses[:, self.cluster_link]
+        poses = torch.index_select(link_poses, 1, self.cluster_link)
         c = (poses[..., :3, :3] @ self.cluster_centers[None, :, :, None])[..., 0]
         return c + poses[..., :3, 3], self.cluster_radii
 
@@ -383,10 +383,10 @@ class UR5Kinematics:
         if broad_phase:
             cc, cr = self.cluster_spheres(poses)
             ca, cb = self._cluster_pairs
-            gap = (cc[:, ca] - cc[:, cb]).norm(dim=-1) - cr[ca] - cr[cb]
+            gap = (cc.index_select(1, ca) - cc.index_select(1, cb)).norm(dim=-1) - cr[ca] - cr[cb]
             keep = (gap < margin).any(dim=0)[self._pair_group]
             a, b = a[keep], b[keep]
-        d = (c[:, a] - c[:, b]).norm(dim=-1) - r[a] - r[b]
+        d = (c.index_select(1, a) - c.index_select(1, b)).norm(dim=-1) - r[a] - r[b]
         return (d < margin).any(dim=-1)
 
     def within_limits(self, q: torch.Tensor) -> torch.Tensor:
