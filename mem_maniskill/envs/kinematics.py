@@ -274,6 +274,12 @@ class UR5Kinematics:
         self.sphere_link = torch.tensor(owner, device=self.device)
         self._self_pairs = self._self_collision_pairs()
         self.sphere_cluster, self.cluster_centers, self.cluster_radii = self._clusters()
+        # The cluster pairs the self-collision pairs fall in, and each pair's (broad phase).
+        n = len(self.cluster_radii)
+        a, b = self._self_pairs
+        key = self.sphere_cluster[a] * n + self.sphere_cluster[b]
+        groups, self._pair_group = torch.unique(key, return_inverse=True)
+        self._cluster_pairs = (groups // n, groups % n)
         self.cluster_link = torch.zeros_like(self.cluster_radii, dtype=torch.long)
         self.cluster_link[self.sphere_cluster] = self.sphere_link
         self.dh = URDH.from_urdf(text)
@@ -347,13 +353,13 @@ class UR5Kinematics:
         return self._spheres_at(self.link_poses(q))
 
     def _spheres_at(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        poses = link_poses[:, self.sphere_link]  # [M, S, 4, 4]
+        poses = torch.index_select(link_poses, 1, self.sphere_link)  # [M, S, 4, 4]
         c = (poses[..., :3, :3] @ self.sphere_centers[None, :, :, None])[..., 0] + poses[..., :3, 3]
         return c, self.sphere_radii
 
     def cluster_spheres(self, link_poses: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Broad-phase cluster spheres [M, C, 3] in the base frame and radii [C]."""
-        poses = link_poses[:, self.cluster_link]
+        poses = torch.index_select(link_poses, 1, self.cluster_link)
         c = (poses[..., :3, :3] @ self.cluster_centers[None, :, :, None])[..., 0]
         return c + poses[..., :3, 3], self.cluster_radii
 
@@ -363,22 +369,24 @@ class UR5Kinematics:
         margin: float = 0.0,
         broad_phase: bool = True,
         link_poses: torch.Tensor | None = None,
+        spheres: tuple[torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """True [M] where two non-adjacent links (SRDF exclusions honoured) overlap.
 
         `broad_phase`: test only sphere pairs whose clusters come within `margin` somewhere in
-        the batch (the same answer, far fewer pairs). `link_poses`: `link_poses(q)` if known.
+        the batch (the same answer, far fewer pairs). `link_poses`: `link_poses(q)` if known;
+        `spheres`: `spheres(q)` if known.
         """
         poses = self.link_poses(q) if link_poses is None else link_poses
-        c, r = self._spheres_at(poses)
+        c, r = self._spheres_at(poses) if spheres is None else spheres
         a, b = self._self_pairs
         if broad_phase:
             cc, cr = self.cluster_spheres(poses)
-            gap = torch.cdist(cc, cc) - cr[:, None] - cr[None, :]
-            near = (gap < margin).any(dim=0)
-            keep = near[self.sphere_cluster[a], self.sphere_cluster[b]]
+            ca, cb = self._cluster_pairs
+            gap = (cc.index_select(1, ca) - cc.index_select(1, cb)).norm(dim=-1) - cr[ca] - cr[cb]
+            keep = (gap < margin).any(dim=0)[self._pair_group]
             a, b = a[keep], b[keep]
-        d = (c[:, a] - c[:, b]).norm(dim=-1) - r[a] - r[b]
+        d = (c.index_select(1, a) - c.index_select(1, b)).norm(dim=-1) - r[a] - r[b]
         return (d < margin).any(dim=-1)
 
     def within_limits(self, q: torch.Tensor) -> torch.Tensor:
