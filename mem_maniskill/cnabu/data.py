@@ -4,10 +4,12 @@ of view evidences, plus a JSON manifest (seeds, config, counts).
 Layout of a shard file `shard_NNNNN.h5`: one group per scene `scene_<seed>` holding
 `gt_occupancy` [X,Y,Z] bool, `gt_semantics` [X,Y] uint8, `ev_occupied` / `ev_free`
 [K,X,Y,Z] bool, `ev_semantic` [K,X,Y] int8 (-1 unseen), `actions` [K,6]; attributes `seed`;
-and, for push data, a subgroup `push` (attributes `start`, `end`, `width`, `z`, `heading`,
-`roll`, `footprint` (the gripper's corners at the start; older shards lack the last three),
-`collision`;
-`gt_occupancy_after`, `gt_semantics_after`, per-object `displacement`).
+and, for push data, a subgroup `pushes` with one group `0`, `1`, ... per push, each executed
+from the same state after the views (attributes `start`, `end`, `width`, `z`, `heading`,
+`roll`, `footprint` (the gripper's corners at the start), `collision`; `gt_occupancy_after`,
+`gt_semantics_after`, per-object `displacement`). Shards of format 1 hold at most one push,
+in a subgroup `push` (the oldest without `heading`, `roll`, `footprint`); they read as a
+list of one.
 Shards are written to a temporary name and renamed when complete, so a crashed run leaves
 no half shard and a rerun resumes with the missing ones.
 """
@@ -17,7 +19,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import h5py
@@ -30,7 +32,8 @@ from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.swept import SweptVolume
 
 MANIFEST = "manifest.json"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 SWEPT_KEYS = ("start", "end", "heading", "roll", "footprint", "z")
 
 
@@ -47,7 +50,8 @@ class PushRecord:
 
 @dataclass
 class SceneRecord:
-    """One scene: ground truth and the evidence of K views, as numpy arrays; optionally a push."""
+    """One scene: ground truth and the evidence of K views, as numpy arrays; the pushes
+    executed after the views, each from the same pre-push state (none for view data)."""
 
     seed: int
     gt_occupancy: np.ndarray
@@ -56,7 +60,7 @@ class SceneRecord:
     ev_free: np.ndarray
     ev_semantic: np.ndarray
     actions: np.ndarray
-    push: PushRecord | None = None
+    pushes: list[PushRecord] = field(default_factory=list)
 
     @property
     def num_views(self) -> int:
@@ -91,20 +95,23 @@ def _write_h5(tmp: Path, records: list[SceneRecord], grid: GridSpec) -> None:
             g.create_dataset("ev_free", data=r.ev_free, **opts)
             g.create_dataset("ev_semantic", data=r.ev_semantic.astype(np.int8), **opts)
             g.create_dataset("actions", data=r.actions.astype(np.float32))
-            if r.push is not None:
-                p = g.create_group("push")
-                sw = r.push.swept
-                for k in ("start", "end", "z", "footprint"):
-                    p.attrs[k] = np.asarray(getattr(sw, k), dtype=np.float64)
-                p.attrs["width"] = sw.width
-                p.attrs["heading"] = sw.heading
-                p.attrs["roll"] = sw.roll
-                p.attrs["collision"] = bool(r.push.collision)
-                p.create_dataset("gt_occupancy_after", data=r.push.gt_occupancy_after, **opts)
-                p.create_dataset(
-                    "gt_semantics_after", data=r.push.gt_semantics_after.astype(np.uint8), **opts
-                )
-                p.create_dataset("displacement", data=r.push.displacement.astype(np.float32))
+            if r.pushes:
+                pushes = g.create_group("pushes")
+                for k, push in enumerate(r.pushes):
+                    _write_push(pushes.create_group(str(k)), push, opts)
+
+
+def _write_push(p: h5py.Group, push: PushRecord, opts: dict) -> None:
+    sw = push.swept
+    for k in ("start", "end", "z", "footprint"):
+        p.attrs[k] = np.asarray(getattr(sw, k), dtype=np.float64)
+    p.attrs["width"] = sw.width
+    p.attrs["heading"] = sw.heading
+    p.attrs["roll"] = sw.roll
+    p.attrs["collision"] = bool(push.collision)
+    p.create_dataset("gt_occupancy_after", data=push.gt_occupancy_after, **opts)
+    p.create_dataset("gt_semantics_after", data=push.gt_semantics_after.astype(np.uint8), **opts)
+    p.create_dataset("displacement", data=push.displacement.astype(np.float32))
 
 
 def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
@@ -114,9 +121,10 @@ def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
     except OSError as e:
         raise ValueError(f"{path}: not a readable HDF5 shard ({e})") from e
     with f:
-        if f.attrs.get("format_version") != FORMAT_VERSION:
+        version = f.attrs.get("format_version")
+        if version not in READABLE_VERSIONS:
             raise ValueError(
-                f"{path}: format_version {f.attrs.get('format_version')} != {FORMAT_VERSION}"
+                f"{path}: format_version {version}, readable versions {READABLE_VERSIONS}"
             )
         grid = GridSpec.from_dict(f.attrs)
         out = []
@@ -131,10 +139,17 @@ def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
                     g["ev_free"][()],
                     g["ev_semantic"][()],
                     g["actions"][()],
-                    _read_push(g["push"]) if "push" in g else None,
+                    _read_pushes(g),
                 )
             )
     return grid, out
+
+
+def _read_pushes(g: h5py.Group) -> list[PushRecord]:
+    """The scene's pushes in execution order (format 1: the one `push` group, if any)."""
+    if "pushes" in g:
+        return [_read_push(g["pushes"][str(k)]) for k in range(len(g["pushes"]))]
+    return [_read_push(g["push"])] if "push" in g else []
 
 
 def _read_push(p: h5py.Group) -> PushRecord:

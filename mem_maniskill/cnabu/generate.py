@@ -3,7 +3,9 @@
 Each scene of a split (seeds from `tasks/shelf.yaml`) is reset, then the camera visits a
 sequence of feasible views, a mix of random actions of the RL view space and views of the
 fixed set; each view's evidence (classical sensor model) and the exact ground truth are
-stored. Shards are atomic and the run resumes where it stopped.
+stored. With `--pushes K`, K random feasible pushes follow, each executed from the state the
+views left (restored before every push), with what it swept and the ground truth after it.
+Shards are atomic and the run resumes where it stopped.
 """
 
 from __future__ import annotations
@@ -59,9 +61,10 @@ class GenerateConfig:
     camera_height: int = 240
     scenes_per_shard: int = 10
     pushes: int = 0
-    """Physical push samples per scene after the views (0 or 1)."""
+    """Physical pushes per scene after the views (0: view data only), each executed from the
+    same pre-push state: K push samples share one pre-push belief."""
     push_tries: int = 30
-    """Random push candidates tried before a scene is stored without a push."""
+    """Random push candidates tried per push before that push is given up."""
 
     def validate(self) -> None:
         if self.scenes < 1:
@@ -72,13 +75,16 @@ class GenerateConfig:
             raise ValueError(
                 f"views={self.views}, max_tries={self.max_tries}: need 1 <= views <= max_tries"
             )
-        if self.pushes not in (0, 1):
-            raise ValueError(f"pushes={self.pushes}: allowed 0 or 1")
+        if self.pushes < 0:
+            raise ValueError(f"pushes={self.pushes}: must be >= 0")
+        if self.push_tries < 1:
+            raise ValueError(f"push_tries={self.push_tries}: must be >= 1")
         if not 0.0 <= self.random_fraction <= 1.0:
             raise ValueError(f"random_fraction={self.random_fraction}: allowed 0..1")
 
     def identity(self) -> dict:
-        """Fields that must match for a resumed run to extend the same dataset."""
+        """Fields that must match for a resumed run to extend the same dataset (the pushes per
+        scene K among them, and the push mechanics' version for push data)."""
         d = asdict(self)
         for k in ("out", "workers", "ray", "scenes"):
             d.pop(k)
@@ -137,7 +143,8 @@ def observed_views(
 
 
 def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
-    """Reset scene `seed`, visit views until `cfg.views` are feasible, return the record."""
+    """Reset scene `seed`, visit views until `cfg.views` are feasible, execute `cfg.pushes`
+    pushes from the state after them; return the record."""
     env = _worker_env(cfg)
     u = env.unwrapped
     env.reset(seed=seed)
@@ -151,8 +158,7 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
         actions.append(action)
     if not occ:
         raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
-    rng = np.random.RandomState(seed + 104729)
-    push = random_push(u, rng, cfg.push_tries, grid) if cfg.pushes else None
+    pushes = pushes_from_state(env, seed, cfg.pushes, cfg.push_tries, grid)
     return SceneRecord(
         seed,
         gt.occupancy.numpy(),
@@ -161,8 +167,27 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
         np.stack(free),
         np.stack(sem),
         np.stack(actions),
-        push,
+        pushes,
     )
+
+
+def pushes_from_state(env, seed: int, count: int, tries: int, grid: GridSpec) -> list[PushRecord]:
+    """`count` random pushes (`random_push`), each executed from the current state of scene
+    `seed`, restored before every push (`restore_scene`); the pushes that found no feasible
+    candidate in `tries` are left out. Deterministic per seed."""
+    if count == 0:
+        return []
+    from mem_maniskill.envs.shelf_env import restore_scene
+
+    state = env.unwrapped.get_state_dict()
+    rng = np.random.RandomState(seed + 104729)
+    out = []
+    for _ in range(count):
+        restore_scene(env, seed, state)
+        push = random_push(env.unwrapped, rng, tries, grid)
+        if push is not None:
+            out.append(push)
+    return out
 
 
 def start_behind(obj: dict, direction: np.ndarray) -> np.ndarray:
@@ -198,13 +223,18 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
     return None
 
 
-def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, int, int]:
+def _counts(records: list[SceneRecord]) -> tuple[int, int, int]:
+    """(scenes, views, pushes) of a shard."""
+    return len(records), sum(r.num_views for r in records), sum(len(r.pushes) for r in records)
+
+
+def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, tuple[int, int, int]]:
     path, seeds, cfg = job
     records = [generate_scene(s, cfg) for s in seeds]
     env = _worker_env(cfg)
     grid = GridSpec.preset(cfg.grid, env.unwrapped.task_config.shelf.interior_min)
     write_shard(path, records, grid)
-    return path.name, len(records), sum(r.num_views for r in records)
+    return path.name, _counts(records)
 
 
 def generate(cfg: GenerateConfig) -> dict:
@@ -234,17 +264,16 @@ def generate(cfg: GenerateConfig) -> dict:
     counts = {}
     for path, _, _ in jobs:
         if path.exists():
-            _, recs = read_shard(path)
-            counts[path.name] = (len(recs), sum(r.num_views for r in recs))
+            counts[path.name] = _counts(read_shard(path)[1])
     todo = [j for j in jobs if j[0].name not in counts]
     start = time.time()
     if todo:
         with tqdm(
             total=sum(len(j[1]) for j in todo), desc=f"generate {cfg.split}", unit="scene"
         ) as bar:
-            for name, scenes, views in unordered_map(_run_shard, todo, cfg.workers, cfg.ray):
-                counts[name] = (scenes, views)
-                bar.update(scenes)
+            for name, shard in unordered_map(_run_shard, todo, cfg.workers, cfg.ray):
+                counts[name] = shard
+                bar.update(shard[0])
                 _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
     return _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
 
@@ -263,6 +292,7 @@ def _write_manifest(
         "counts": {
             "scenes": sum(c[0] for c in counts.values()),
             "views": sum(c[1] for c in counts.values()),
+            "pushes": sum(c[2] for c in counts.values()),
             "shards_total": len(jobs),
         },
         "complete": len(done) == len(jobs),

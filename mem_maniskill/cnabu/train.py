@@ -5,8 +5,8 @@ OUT/weights.pt is the best checkpoint without optimizer state, the file that shi
 The observation model is trained as it is used: applied recursively over each scene's view
 sequence starting from the prior, with the loss after every update (gradients are cut
 between updates to keep CPU training affordable). The push model learns, from the belief
-after a scene's views and the push that followed, the belief after the push and which cells
-it changed.
+after a scene's views and a push from that state, the belief after the push and which cells
+it changed; every push of a scene is a sample (the pre-push belief is built once per scene).
 """
 
 from __future__ import annotations
@@ -243,7 +243,7 @@ class PushTask:
         self.train_samples = self._samples(train_set, updater)
         self.val_samples = self._samples(val_set, updater)
         if not self.train_samples or not self.val_samples:
-            raise ValueError("push training needs datasets generated with --pushes 1")
+            raise ValueError("push training needs datasets generated with --pushes K (K >= 1)")
         net = NetConfig(
             height_bins=self.grid.shape[2],
             num_classes=train_set.num_classes,
@@ -255,20 +255,20 @@ class PushTask:
     def _samples(self, data: SceneDataset, updater) -> list[PushSample]:
         out = []
         for r in tqdm(data, desc="pre-push beliefs", unit="scene", leave=False):
-            if r.push is None:
+            if not r.pushes:
                 continue
-            p = r.push
-            maps = push_maps(p.swept, self.grid)
-            occ_after = torch.from_numpy(p.gt_occupancy_after)
-            sem_after = torch.from_numpy(p.gt_semantics_after.astype("int64"))
-            changed = (occ_after != torch.from_numpy(r.gt_occupancy)).any(dim=-1) | (
-                sem_after != torch.from_numpy(r.gt_semantics.astype("int64"))
-            )
             belief = Belief.prior(self.grid, data.num_classes)
             for k in range(r.num_views):
                 belief = updater.update(belief, r.evidence(k)).to("cpu")
-            rigid = rigid_push(belief, p.swept, self.grid)
-            out.append(PushSample(belief, maps, occ_after, sem_after, changed, rigid))
+            occ_before = torch.from_numpy(r.gt_occupancy)
+            sem_before = torch.from_numpy(r.gt_semantics.astype("int64"))
+            for p in r.pushes:
+                occ_after = torch.from_numpy(p.gt_occupancy_after)
+                sem_after = torch.from_numpy(p.gt_semantics_after.astype("int64"))
+                changed = (occ_after != occ_before).any(dim=-1) | (sem_after != sem_before)
+                rigid = rigid_push(belief, p.swept, self.grid)
+                maps = push_maps(p.swept, self.grid)
+                out.append(PushSample(belief, maps, occ_after, sem_after, changed, rigid))
         return out
 
     def batches(self, rng: random.Random) -> list[list[PushSample]]:

@@ -627,3 +627,16 @@ def make_shelf_env(
         render_backend="gpu" if cuda else "cpu",
         **kwargs,
     )
+
+
+def reset_scene(env: gym.Env, seed: int) -> None:
+    """Reset to scene `seed`: every sub-scene of a batched env gets the same one."""
+    n = env.unwrapped.num_envs
+    env.reset(seed=[seed] * n if n > 1 else seed)
+
+
+def restore_scene(env: gym.Env, seed: int, state: dict) -> None:
+    """Put back a state of scene `seed` (`get_state_dict()`) in a freshly reset scene, so that
+    what runs from it (a push candidate) does not depend on what ran before in this process."""
+    reset_scene(env, seed)
+    env.unwrapped.set_state_dict(state)

@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from mem_maniskill.cnabu.generate import start_behind
 from mem_maniskill.envs.pushing import ROLLS, PushResult, fan_direction, validate_push
-from mem_maniskill.envs.shelf_env import make_shelf_env
+from mem_maniskill.envs.shelf_env import make_shelf_env, reset_scene, restore_scene
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.hardness import (
     hidden_cells,
@@ -163,26 +163,13 @@ def _execute(u, push: dict) -> dict:
     return _row(res)
 
 
-def _reset(env, seed: int) -> None:
-    """Reset to a scene: every sub-scene of a batched env gets the same one."""
-    n = env.unwrapped.num_envs
-    env.reset(seed=[seed] * n if n > 1 else seed)
-
-
-def _restore(env, seed: int, state: dict) -> None:
-    """The pre-push state from a freshly built scene (so that no candidate's physics depends
-    on what ran before it in this process)."""
-    _reset(env, seed)
-    env.unwrapped.set_state_dict(state)
-
-
 def _try_candidates(env, seed: int, state: dict, cands: list[tuple[int, dict]], grid, before):
     """(index, row) per candidate, each executed from `state`; infeasible ones have
     `executed` False and the planner's reason (invalid input: 'invalid: <message>')."""
     u = env.unwrapped
     out = []
     for k, c in cands:
-        _restore(env, seed, state)
+        restore_scene(env, seed, state)
         head = _head(c)
         try:
             ev = _execute(u, c)
@@ -245,7 +232,7 @@ def _run_subscenes(env, seed, state, cands, grid, before) -> list[dict]:
         for b in range(0, len(idx), k):
             part = idx[b : b + k]
             batch = [cands[i] for i in part + [part[-1]] * (k - len(part))]  # pad to K
-            _restore(env, seed, state)
+            restore_scene(env, seed, state)
             results = u.execute_push(
                 [c["start"] for c in batch],
                 [c["direction"] for c in batch],
@@ -286,7 +273,7 @@ def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> d
     else:
         rows = _run_candidates(env, pool, seed, state, cands, grid, before, cfg.workers)
     seconds = time.perf_counter() - t0
-    _restore(env, seed, state)
+    restore_scene(env, seed, state)
     ok = [r for r in rows if r["executed"]]
     safe = [r for r in ok if not r["fell"]]
     deltas = [r["delta"] for r in ok]
@@ -352,7 +339,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
         pool = ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg.task,))
     try:
         for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
-            _reset(env, seed)
+            reset_scene(env, seed)
             grid = GridSpec.preset("coarse", env.unwrapped.task_config.shelf.interior_min)
             if mode == "replay":
                 scene = _replay_scene(env, seed, grid, cfg)

@@ -12,6 +12,7 @@ from mem_maniskill.cnabu.data import SceneDataset
 from mem_maniskill.cnabu.generate import GenerateConfig, generate
 from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.cnabu.train import TrainConfig, train, view_order
+from mem_maniskill.envs.pushing import PUSH_MECHANICS
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -167,14 +168,25 @@ def test_checkpoint_and_dataset_errors(tiny_data, tiny_checkpoint, tmp_path):
 def test_push_data_train_predict(tmp_path):
     from mem_maniskill.cnabu.inference import load_push_predictor
 
-    cfg = tiny_config(tmp_path / "push", scenes=1, views=2, pushes=1)
+    cfg = tiny_config(tmp_path / "push", scenes=1, views=2, pushes=2)
     manifest = generate(cfg)
     rec = SceneDataset(cfg.out).records[0]
-    assert manifest["config"]["pushes"] == 1 and rec.push is not None
-    p = rec.push
+    assert manifest["config"]["pushes"] == 2 and manifest["counts"]["pushes"] == 2
+    assert manifest["config"]["push_mechanics"] == PUSH_MECHANICS
+    assert len(rec.pushes) == 2
+    first, p = rec.pushes
     assert p.gt_occupancy_after.shape == rec.gt_occupancy.shape
-    assert float(p.displacement.max()) > 0.005  # something moved
-    assert (p.gt_occupancy_after != rec.gt_occupancy).any()
+    assert first.swept.start != p.swept.start  # two different pushes
+    changed = []
+    for q in rec.pushes:
+        assert float(q.displacement.max()) > 0.005  # something moved
+        changed.append((q.gt_occupancy_after != rec.gt_occupancy).any(-1))
+        assert changed[-1].any()
+    # Both start from the state after the views: the second push's scene does not carry
+    # what the first one moved.
+    assert (changed[0] & ~changed[1]).sum() > 10
+    with pytest.raises(ValueError, match="another config"):
+        generate(GenerateConfig(**{**cfg.__dict__, "pushes": 3}))
     res = train(
         TrainConfig(
             model="push",

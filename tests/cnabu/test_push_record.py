@@ -1,5 +1,6 @@
-"""Push records keep the swept volume exactly; shards written before the footprint was
-stored read back as the tool's band along the stroke."""
+"""Push records keep the swept volume exactly; format-1 shards (one `push` group) read as a
+list of one push, those written before the footprint was stored as the tool's band along
+the stroke."""
 
 import math
 
@@ -28,7 +29,7 @@ def _record(sv) -> SceneRecord:
         np.zeros((1, x, y, z), bool),
         np.zeros((1, x, y), np.int8),
         np.zeros((1, 6), np.float32),
-        push,
+        [push],
     )
 
 
@@ -36,11 +37,31 @@ def test_swept_volume_round_trips_and_old_shards_read_as_a_band(tmp_path):
     sv = swept_volume((0.0, 0.75), (0.1, 0.8), math.radians(60), 90, PushConfig(), ShelfGeometry())
     path = tmp_path / "shard_00000.h5"
     write_shard(path, [_record(sv)], GRID)
-    back = read_shard(path)[1][0].push.swept
-    assert back == sv and back.roll == 90 and back.width > 0.2
-    with h5py.File(path, "a") as f:  # as written before the footprint was stored
+    pushes = read_shard(path)[1][0].pushes
+    assert len(pushes) == 1 and pushes[0].swept == sv
+    assert pushes[0].swept.roll == 90 and pushes[0].swept.width > 0.2
+    with h5py.File(path, "a") as f:  # format 1: one `push` group, then without the footprint
+        f.attrs["format_version"] = 1
+        f.move("scene_1/pushes/0", "scene_1/push")
+        del f["scene_1/pushes"]
+    assert read_shard(path)[1][0].pushes[0].swept == sv
+    with h5py.File(path, "a") as f:
         for k in ("footprint", "heading", "roll"):
             del f["scene_1/push"].attrs[k]
-    old = read_shard(path)[1][0].push.swept
+    (old_push,) = read_shard(path)[1][0].pushes
+    old = old_push.swept
     assert old.width == pytest.approx(sv.width) and old.profile()[0] == pytest.approx(0.0)
     assert old.heading == pytest.approx(math.atan2(0.05, 0.1))
+
+
+def test_unknown_format_version_is_refused(tmp_path):
+    path = tmp_path / "shard_00000.h5"
+    write_shard(
+        path,
+        [_record(swept_volume((0.0, 0.75), (0.1, 0.8), 0.0, 0, PushConfig(), ShelfGeometry()))],
+        GRID,
+    )
+    with h5py.File(path, "a") as f:
+        f.attrs["format_version"] = 3
+    with pytest.raises(ValueError, match=r"format_version 3, readable versions \(1, 2\)"):
+        read_shard(path)
