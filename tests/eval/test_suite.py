@@ -64,13 +64,15 @@ def test_suite_flags_and_yaml_do_not_mix(tmp_path):
     assert suite.episode.camera_width == 160 and suite.episode.completion == 0.99
 
 
-def test_bad_input_is_refused_before_any_episode(tmp_path):
+def test_bad_input_is_refused_before_any_episode(tmp_path, monkeypatch):
     suite = tmp_path / "s.yaml"
     suite.write_text("methods: [random-view, nbv]\nseeds: [200001]\n")
     out = tmp_path / "out"
     with pytest.raises(ValueError, match="method='nbv': allowed random-view, pomdp-cnabu-view"):
         evaluate(EvalPlanningConfig(suite=suite, out=out))
     cfg = EvalPlanningConfig(methods=("random-view",), seeds="200001", out=out)
+    # One connection attempt of about a second instead of Ray's default twenty.
+    monkeypatch.setenv("RAY_gcs_server_port_wait_time_s", "1")
     with pytest.raises(ValueError, match="ray='10.255.255.1:6379': no Ray cluster reachable"):
         evaluate(replace(cfg, ray="10.255.255.1:6379"))
     assert not out.exists()  # nothing written, no episode run
@@ -118,19 +120,18 @@ def test_episode_seed_per_trial():
         episode_seed(1, -1)
 
 
-def test_benchmark_scenes_are_the_first_hard_test_seeds():
+def test_benchmark_scenes_pass_the_hardness_filter():
     paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
     quick = EvalPlanningConfig(suite="tasks/benchmark/quick.yaml").resolve()
     assert list(quick.seeds) == list(paper.seeds[:6]) and len(paper.seeds) == 25
     assert parse_seeds(EvalRevealConfig().seeds) == list(quick.seeds)  # eval-reveal's default
-    # The scan of 200000..200013: none before the suites' first seed is hard.
-    assert hard_seeds("test", 1) == [paper.seeds[0]]
-    Suite("x", ("random-view",), [paper.seeds[0]], hard_scenes=True).validate()
-    with pytest.raises(ValueError, match="seeds: 200000 .* fail the hardness filter"):
+    # The suites' first scene passes the filter live (it alone is not listed), the test
+    # split's first one fails it. That they are the first hard test seeds: the slow test.
+    with pytest.raises(ValueError, match=r"seeds: 200000 \(\d hidden objects\) fail the hardness"):
         Suite("x", ("random-view",), [paper.seeds[0], 200000], hard_scenes=True).validate()
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # scans 200000..200192: every scene is built and settled
 def test_paper_suite_lists_the_first_25_hard_test_seeds():
     paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
     assert hard_seeds("test", 25) == list(paper.seeds)
