@@ -8,6 +8,10 @@ from mem_maniskill.cli import main
 from mem_maniskill.eval.report import paired_differences
 
 SMALL = ["--episode.camera-width", "160", "--episode.camera-height", "120"]
+# Sparse rays (every 32nd pixel) and a video frame every 16th control step: the same code,
+# a fraction of the ray casting and rendering.
+FAST = ["--episode.view-vig.stride", "32", "--episode.selector.vig.stride", "32"]
+FAST += ["--frame-every", "16"]
 STEP_KEYS = {
     "step", "kind", "vig_nbv", "vig_push", "occ_miou", "sem_miou", "sem_miou_gt", "displacement_m",
     "events",
@@ -23,7 +27,7 @@ SUMMARY_KEYS = {
 def test_run_writes_steps_summary_and_video(tmp_path, capsys):
     out = tmp_path / "ep"
     args = ["run", "--method", "pomdp-cnabu-informed", "--seed", "200003", "--budget", "3"]
-    main(args + ["--out", str(out), "--episode.selector.delta-view", "1e-6", *SMALL])
+    main(args + ["--out", str(out), "--episode.selector.delta-view", "1e-6", *SMALL, *FAST])
     printed = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     lines = [json.loads(x) for x in (out / "steps.jsonl").read_text().splitlines()]
     assert len(lines) == 3 and all(STEP_KEYS <= set(s) for s in lines)

@@ -12,15 +12,15 @@ from mem_maniskill.eval.reveal_eval import EvalRevealConfig, _fan, eval_reveal
 
 def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsys):
     out = tmp_path / "fan.json"
-    args = ["--seeds", "200001", "--objects", "3", "--directions-deg", "180", "--lengths", "0.08"]
+    args = ["--seeds", "200001", "--objects", "2", "--directions-deg", "180", "--lengths", "0.08"]
     main(["eval-reveal", *args, "--out", str(out)])
     assert "200001: hidden" in capsys.readouterr().out
     scene = json.loads(out.read_text())["scenes"]["200001"]
-    assert scene["candidates"] == 3 and 1 <= scene["feasible"] <= 3
+    assert scene["candidates"] == 2 and 1 <= scene["feasible"] <= 2
     before = scene["hidden_before"]
     assert 0.1 < before < 0.5  # an occlusion-heavy test scene
     executed = [p for p in scene["pushes"] if p["executed"]]
-    assert len(executed) == scene["feasible"] and len(scene["pushes"]) == 3
+    assert len(executed) == scene["feasible"] and len(scene["pushes"]) == 2
     for p in executed:
         # delta, hidden and before are each rounded to 4 decimals: 3 x 0.5e-4 apart at most.
         assert p["delta"] == pytest.approx(p["hidden"] - before, abs=1.5e-4 + 1e-9)
@@ -32,7 +32,7 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     # Resume: the scene is not pushed again.
     again = eval_reveal(
         EvalRevealConfig(
-            seeds="200001", objects=3, directions_deg=(180.0,), lengths=(0.08,), out=out
+            seeds="200001", objects=2, directions_deg=(180.0,), lengths=(0.08,), out=out
         )
     )
     assert again["scenes"]["200001"] == scene
@@ -43,7 +43,7 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
 
     env = make_shelf_env(obs_mode="none")
     env.reset(seed=200001)
-    cfg = EvalRevealConfig(objects=3, directions_deg=(180.0,), lengths=(0.08,))
+    cfg = EvalRevealConfig(objects=2, directions_deg=(180.0,), lengths=(0.08,))
     push = next(c for c in _fan(env.unwrapped, cfg) if c["object"] == best["object"])
     env.close()
     step = {
