@@ -24,8 +24,9 @@ def tiny_config(out, **overrides) -> GenerateConfig:
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
+    """Two scenes of three views and a push each: the data of both models' tests."""
     root = tmp_path_factory.mktemp("cnabu")
-    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1)
+    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1, pushes=1)
     manifest = generate(cfg)
     return root, cfg, manifest
 
@@ -164,11 +165,10 @@ def test_checkpoint_and_dataset_errors(tiny_data, tiny_checkpoint, tmp_path):
         (tmp_path / "moved.h5").rename(cfg.out / "shard_00001.h5")
 
 
-def test_push_data_train_predict(tmp_path):
+def test_push_data_train_predict(tiny_data, tmp_path):
     from mem_maniskill.cnabu.inference import load_push_predictor
 
-    cfg = tiny_config(tmp_path / "push", scenes=1, views=2, pushes=1)
-    manifest = generate(cfg)
+    _, cfg, manifest = tiny_data
     rec = SceneDataset(cfg.out).records[0]
     assert manifest["config"]["pushes"] == 1 and rec.push is not None
     p = rec.push
