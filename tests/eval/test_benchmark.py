@@ -5,6 +5,7 @@ completes on rerun."""
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -88,39 +89,61 @@ def ray_local():
     ray.shutdown()
 
 
+def _same_episodes(a, b) -> None:
+    """Results folders `a` and `b` hold the same episodes (timings aside)."""
+    for episode in EPISODES:
+        (sa, steps_a), (sb, steps_b) = _read(a, episode), _read(b, episode)
+        assert _untimed(sa) == _untimed(sb)
+        assert [_untimed(s) for s in steps_a] == [_untimed(s) for s in steps_b]
+
+
+def _with_scene_cache(pool_out, out):
+    """A new results folder holding the pool run's OUT/scenes.json (each scene's occlusion,
+    a cache): the run measures its episodes, not the scene again."""
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy(pool_out / "scenes.json", out / "scenes.json")
+    return out
+
+
 def test_ray_gives_the_episodes_of_the_pool(pool_run, ray_local, tmp_path):
     out, _ = pool_run
-    evaluate(_suite(tmp_path, ray="local"))
-    for episode in EPISODES:
-        (a, steps_a), (b, steps_b) = _read(out, episode), _read(tmp_path, episode)
-        assert _untimed(a) == _untimed(b)
-        assert [_untimed(s) for s in steps_a] == [_untimed(s) for s in steps_b]
+    evaluate(_suite(_with_scene_cache(out, tmp_path), ray="local"))
+    _same_episodes(out, tmp_path)
     assert "on ray local" in (tmp_path / "eval.log").read_text()
 
 
-def test_killed_run_completes_on_rerun(tmp_path):
-    args = ["eval-planning", "--methods", "random-view", "--seeds", "200001,200002"]
+def test_killed_run_completes_on_rerun(pool_run, tmp_path):
+    # The pool run's folder with one episode lost: a run of the same suite is killed while
+    # that episode is in flight, the rerun runs it alone and gives the pool's episode.
+    out, _ = pool_run
+    shutil.copytree(out, tmp_path, dirs_exist_ok=True)
+    kept, lost = (tmp_path / e for e in EPISODES)
+    shutil.rmtree(lost)
+    stamp = (kept / "summary.json").stat().st_mtime_ns
+    log = tmp_path / "eval.log"
+    finished = log.read_text().count(" steps (")
+    args = ["eval-planning", "--methods", "random-view", "--seeds", "200001", "--trials", "2"]
     args += ["--budget", "2", "--workers", "1", "--out", str(tmp_path)]
     args += ["--episode.camera-width", "160", "--episode.camera-height", "120"]
     code = "import sys; from mem_maniskill.cli import main; main(sys.argv[1:])"
     proc = subprocess.Popen([sys.executable, "-c", code, *args], start_new_session=True)
-    first = [tmp_path / "random-view" / s / "0" / "summary.json" for s in ("200001", "200002")]
-    deadline = time.time() + 400
-    while not any(p.is_file() for p in first) and proc.poll() is None:
-        assert time.time() < deadline, "no episode finished"
-        time.sleep(0.5)
+    deadline = time.time() + 300
+    while "1 of 2 episodes to run" not in log.read_text():
+        assert proc.poll() is None and time.time() < deadline, "the run did not start"
+        time.sleep(0.1)
+    time.sleep(2.0)  # the lost episode is in flight
+    assert proc.poll() is None
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    done = [p for p in first if p.is_file()]
-    assert len(done) == 1  # killed with one episode of two finished
-    stamp = done[0].stat().st_mtime_ns
+    assert not (lost / "summary.json").exists()
     main(args)
-    assert done[0].stat().st_mtime_ns == stamp  # not repeated
+    assert (kept / "summary.json").stat().st_mtime_ns == stamp  # not repeated
     result = json.loads((tmp_path / "results.json").read_text())
     assert result["episodes"] == {"finished": 2, "total": 2}
-    log = (tmp_path / "eval.log").read_text()
-    assert "1 of 2 episodes to run" in log
-    assert sum(" steps (" in line for line in log.splitlines()) == 2  # each episode once
+    text = log.read_text()
+    assert text.count("1 of 2 episodes to run") == 2  # the killed run and the rerun
+    assert text.count(" steps (") == finished + 1  # the lost episode, once
+    _same_episodes(out, tmp_path)
 
 
 @pytest.mark.slow  # two env start-ups and a scene: minutes on a busy 2-core machine
