@@ -25,8 +25,9 @@ def tiny_config(out, **overrides) -> GenerateConfig:
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
+    """Two scenes of three views and two pushes each: the data of both models' tests."""
     root = tmp_path_factory.mktemp("cnabu")
-    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1)
+    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1, pushes=2)
     manifest = generate(cfg)
     return root, cfg, manifest
 
@@ -165,13 +166,12 @@ def test_checkpoint_and_dataset_errors(tiny_data, tiny_checkpoint, tmp_path):
         (tmp_path / "moved.h5").rename(cfg.out / "shard_00001.h5")
 
 
-def test_push_data_train_predict(tmp_path):
+def test_push_data_train_predict(tiny_data, tmp_path):
     from mem_maniskill.cnabu.inference import load_push_predictor
 
-    cfg = tiny_config(tmp_path / "push", scenes=1, views=2, pushes=2)
-    manifest = generate(cfg)
+    _, cfg, manifest = tiny_data
     rec = SceneDataset(cfg.out).records[0]
-    assert manifest["config"]["pushes"] == 2 and manifest["counts"]["pushes"] == 2
+    assert manifest["config"]["pushes"] == 2 and manifest["counts"]["pushes"] == 4
     assert manifest["config"]["push_mechanics"] == PUSH_MECHANICS
     assert len(rec.pushes) == 2
     first, p = rec.pushes
