@@ -4,20 +4,34 @@ import pytest
 
 from mem_maniskill.cli import BenchConfig
 from mem_maniskill.eval.bench import _same_selections, bench_plan
+from mem_maniskill.planning.pushes import Push
+from mem_maniskill.planning.records import StepRecord
 
 
-def _step(kind, vig_push, best=None, push=None):
-    step = {"kind": kind, "vig_push": vig_push, "vig_best_view": best}
-    return step | ({"push": push} if push else {})
+def _step(kind, vig_push, best=None, push=None) -> StepRecord:
+    return StepRecord(
+        step=0,
+        kind=kind,
+        vig_nbv=1.0,
+        vig_best_view=best,
+        vig_push=vig_push,
+        push_candidates=len(vig_push),
+        certainty=0.5,
+        displacement_m=0.0,
+        view_selection_s=0.1,
+        push_selection_s=None,
+        iteration_s=0.2,
+        push=push,
+    )
 
 
 def test_same_selections_compares_actions_and_gains():
-    push = {"start": [0.0, 0.7], "direction": [0.0, 1.0], "length": 0.1}
+    push = Push((0.0, 0.7), (0.0, 1.0), 0.1)
     a = [_step("view", []), _step("push", [10.0, 12.5], 5.0, push), _step("view", [3.0], 2.0)]
     b = [_step("view", []), _step("push", [10.001, 12.5], 5.0, push), _step("view", [3.0], 2.5)]
     same, diff = _same_selections(a, b)
     assert same and diff == pytest.approx(0.5)
-    other = dict(push, length=0.2)
+    other = Push((0.0, 0.7), (0.0, 1.0), 0.2)
     assert not _same_selections(a, [a[0], _step("push", [10.0, 12.5], 5.0, other), a[2]])[0]
     assert not _same_selections(a, a[:2])[0]
     assert not _same_selections(a, [a[0], _step("view", [10.0, 12.5], 5.0), a[2]])[0]
