@@ -76,11 +76,22 @@ def _pool_map(
     fn: Callable[[J], R], jobs: Sequence[J], workers: int, max_tasks: int | None
 ) -> Iterator[R]:
     """Local forkserver processes. Unlike `multiprocessing.Pool`, which waits forever for the
-    job of a worker that died, a dead worker ends the map with `WorkerDied`."""
-    ctx = mp.get_context("forkserver")
-    pool = ProcessPoolExecutor(
-        min(workers, len(jobs)), mp_context=ctx, max_tasks_per_child=max_tasks
-    )
+    job of a worker that died, a dead worker ends the map with `WorkerDied`. Workers are
+    replaced after `max_tasks` jobs by running the jobs in rounds of `workers * max_tasks`,
+    each in a fresh pool (`ProcessPoolExecutor(max_tasks_per_child=...)` deadlocks on
+    Python 3.11 once its workers have retired)."""
+    size = len(jobs) if max_tasks is None else workers * max_tasks
+    for lo in range(0, len(jobs), size):
+        try:
+            yield from _round(fn, jobs[lo : lo + size], workers)
+        except WorkerDied as e:
+            rest = list(range(lo + size, len(jobs)))
+            raise WorkerDied([lo + i for i in e.unfinished] + rest) from e
+
+
+def _round(fn: Callable[[J], R], jobs: Sequence[J], workers: int) -> Iterator[R]:
+    """One pool of `workers` processes over `jobs`, results as they finish."""
+    pool = ProcessPoolExecutor(min(workers, len(jobs)), mp_context=mp.get_context("forkserver"))
     index = {pool.submit(fn, j): i for i, j in enumerate(jobs)}
     pending = set(index)
     try:

@@ -27,3 +27,17 @@ def test_a_dead_worker_ends_the_map_naming_the_unfinished_jobs():
     assert got == [0, 10]  # the finished results came first
     assert e.value.unfinished == [2, 3]
     assert "died" in str(e.value)
+
+
+def test_workers_retire_after_their_tasks_and_every_job_still_runs():
+    # Rounds of workers x max_tasks jobs in fresh pools: 5 jobs, 2 workers, 1 task each.
+    got = unordered_map(_tenfold_or_crash, [0, 1, 3, 4, 5], workers=2, max_tasks_per_worker=1)
+    assert sorted(got) == [0, 10, 30, 40, 50]
+
+
+def test_a_dead_worker_in_a_later_round_names_its_round_and_the_rest():
+    got = []
+    with pytest.raises(WorkerDied) as e:
+        for r in unordered_map(_tenfold_or_crash, [0, 1, 2, 3], workers=1, max_tasks_per_worker=2):
+            got.append(r)
+    assert got == [0, 10] and e.value.unfinished == [2, 3]
