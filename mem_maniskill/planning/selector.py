@@ -96,7 +96,7 @@ class ActionSelector:
         self.poses = look_at_pose(*fixed_views(shelf)).to(device)
         self._fixed_gains: ViewGains | None = None
         if self.cfg.batched and predictor is not None and view_policy is None:
-            self._fixed_gains = ViewGains(self.poses, grid, self.cfg.vig)  # before any step
+            self._gains()  # pushing POMDP methods: cast before any step, outside its timing
 
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
         """VIG of one view (the proposed one) on the current belief."""
@@ -108,10 +108,14 @@ class ActionSelector:
         maps x views x rays; reference: one dense visibility pass per map)."""
         p = belief.occupancy_prob()
         if self.cfg.batched:
-            if self._fixed_gains is None:  # the fixed set's rays, cast once
-                self._fixed_gains = ViewGains(self.poses, self.grid, self.cfg.vig)
-            return self._fixed_gains(p)
+            return self._gains()(p)
         return torch.stack([dense_vig(m, self.poses, self.grid, self.cfg.vig) for m in p])
+
+    def _gains(self) -> ViewGains:
+        """The fixed set's rays, cast once."""
+        if self._fixed_gains is None:
+            self._fixed_gains = ViewGains(self.poses, self.grid, self.cfg.vig)
+        return self._fixed_gains
 
     def best_view_gain(self, belief: Belief) -> float:
         """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief (with
