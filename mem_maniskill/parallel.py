@@ -98,7 +98,7 @@ def _round(fn: Callable[[J], R], jobs: Sequence[J], workers: int) -> Iterator[R]
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             broken = [f for f in done if isinstance(f.exception(), BrokenProcessPool)]
-            for f in done:
+            for f in sorted(done, key=index.__getitem__):  # a batch of results in job order
                 if f not in broken:
                     yield f.result()
             if broken:
