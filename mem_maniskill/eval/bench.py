@@ -275,8 +275,7 @@ def bench_plan(cfg) -> dict:
     names = [
         n
         for n in (cfg.methods or METHODS)
-        if METHODS[n].views != "rl"
-        or (ep.privileged_policy if METHODS[n].policy == "privileged" else ep.policy).is_file()
+        if METHODS[n].views != "rl" or ep.policy_path(METHODS[n].policy == "privileged").is_file()
     ]
     env = make_shelf_env(camera_width=ep.camera_width, camera_height=ep.camera_height)
     out: dict = {"seed": cfg.seed, "budget": cfg.budget, "threads": torch.get_num_threads()}

@@ -86,6 +86,7 @@ class Suite:
             "weights": {
                 "obs": _digest(Path(ep.obs_weights or default_weights("obs"))),
                 "push": _digest(Path(ep.push_weights or default_weights("push"))),
+                **_policy_digest(key.method, ep),
             },
         }
 
@@ -103,6 +104,14 @@ class Suite:
             config_from_dict(EpisodeConfig, data["episode"]),
             data["hard_scenes"],
         )
+
+
+def _policy_digest(method: str, ep: EpisodeConfig) -> dict[str, str]:
+    """{"policy": digest} for the RL methods (their NBV policy is part of the config)."""
+    spec = get_method(method)
+    if spec.views != "rl":
+        return {}
+    return {"policy": _digest(ep.policy_path(spec.policy == "privileged"))}
 
 
 @cache

@@ -108,10 +108,12 @@ class EpisodeConfig:
     """Observation CNABU (default: the shipped assets/weights/cnabu_obs.pt)."""
     push_weights: Path | None = None
     """Manipulation CNABU (default: the shipped assets/weights/cnabu_push.pt)."""
-    policy: Path = DEFAULT_POLICY
-    """NBV policy of the RL methods (SAC, uncertainty reward)."""
-    privileged_policy: Path = DEFAULT_PRIVILEGED_POLICY
-    """NBV policy of RL-CNABU-View-Privileged (SAC, privileged reward)."""
+    policy: Path | None = None
+    """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
+    assets/weights/nbv_sac.zip)."""
+    privileged_policy: Path | None = None
+    """NBV policy of RL-CNABU-View-Privileged (SAC, privileged reward; default: the shipped
+    assets/weights/nbv_sac_privileged.zip)."""
     view_vig: VIGConfig = field(default_factory=_view_vig)
     """Ray casting of the POMDP view ranking."""
     lookahead: bool = True
@@ -127,6 +129,12 @@ class EpisodeConfig:
     view_tries: int = 40
     """View candidates tried per step before giving up on a view."""
     device: str = "cpu"
+
+    def policy_path(self, privileged: bool) -> Path:
+        """The NBV policy file an RL method loads: the given one or the shipped default."""
+        if privileged:
+            return self.privileged_policy or DEFAULT_PRIVILEGED_POLICY
+        return self.policy or DEFAULT_POLICY
 
     def validate(self) -> None:
         if not 0 < self.completion <= 1:
@@ -213,7 +221,7 @@ class _Episode:
         else:
             from mem_maniskill.planning.rl_views import RLViews  # SB3 only where needed
 
-            path = cfg.privileged_policy if method.policy == "privileged" else cfg.policy
+            path = cfg.policy_path(method.policy == "privileged")
             self.views = RLViews(shelf, self.grid, path)
             view_policy = self.views.view_for
         predictor: PushPredictor | None = None

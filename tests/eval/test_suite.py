@@ -155,3 +155,19 @@ def test_benchmark_scenes_pass_the_hardness_filter():
 def test_paper_suite_lists_the_first_25_hard_test_seeds():
     paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
     assert hard_seeds("test", 25) == list(paper.seeds)
+
+
+def test_episode_config_has_no_checkout_path_and_digests_the_rl_policy(tmp_path):
+    """A results folder resumes from another checkout: shipped files are recorded by
+    digest, never by where this checkout keeps them."""
+    suite = Suite("quick", ("rl-cnabu-view", "random-view"), [200001], trials=1, budget=2)
+    rl = suite.episode_config(EpisodeKey("rl-cnabu-view", 200001, 0))
+    assert rl["episode"]["policy"] is None and rl["episode"]["privileged_policy"] is None
+    assert "/assets/" not in json.dumps(rl)
+    assert len(rl["weights"]["policy"]) == 16  # the shipped nbv_sac.zip's sha256 prefix
+    assert "policy" not in suite.episode_config(EpisodeKey("random-view", 200001, 0))["weights"]
+    other = tmp_path / "other.zip"
+    other.write_bytes(b"not the shipped policy")
+    mine = Suite("quick", suite.methods, suite.seeds, 1, 2, EpisodeConfig(policy=other))
+    changed = mine.episode_config(EpisodeKey("rl-cnabu-view", 200001, 0))
+    assert config_difference(rl, changed).startswith("episode.policy")
