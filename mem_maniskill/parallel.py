@@ -107,6 +107,46 @@ def _round(fn: Callable[[J], R], jobs: Sequence[J], workers: int) -> Iterator[R]
         pool.shutdown(wait=True, cancel_futures=True)
 
 
+class WorkerPool:
+    """A persistent local pool whose workers keep what `initializer` built (a simulator env)
+    across `map` calls. A worker that dies raises `WorkerDied` instead of hanging (as
+    `multiprocessing.Pool.map` would); the next `map` starts a fresh pool."""
+
+    def __init__(self, workers: int, initializer: Callable[..., None], initargs: tuple = ()):
+        if workers < 1:
+            raise ValueError(f"workers={workers}: must be >= 1")
+        self.workers, self._init, self._initargs = workers, initializer, initargs
+        self._pool: ProcessPoolExecutor | None = None
+
+    def map(self, fn: Callable[[J], R], jobs: Sequence[J]) -> list[R]:
+        """`fn(job)` for every job, in job order."""
+        if self._pool is None:
+            self._pool = ProcessPoolExecutor(
+                self.workers,
+                mp_context=mp.get_context("forkserver"),
+                initializer=self._init,
+                initargs=self._initargs,
+            )
+        futures = [self._pool.submit(fn, j) for j in jobs]
+        wait(futures)
+        dead = [i for i, f in enumerate(futures) if isinstance(f.exception(), BrokenProcessPool)]
+        if dead:
+            self.close()
+            raise WorkerDied(dead)
+        return [f.result() for f in futures]
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+    def __enter__(self) -> WorkerPool:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 def _ray_map(
     fn: Callable[[J], R], jobs: Sequence[J], address: str, workers: int, max_calls: int | None
 ) -> Iterator[R]:

@@ -5,7 +5,7 @@ import signal
 
 import pytest
 
-from mem_maniskill.parallel import WorkerDied, unordered_map
+from mem_maniskill.parallel import WorkerDied, WorkerPool, unordered_map
 
 
 def _tenfold_or_crash(x: int) -> int:
@@ -41,3 +41,30 @@ def test_a_dead_worker_in_a_later_round_names_its_round_and_the_rest():
         for r in unordered_map(_tenfold_or_crash, [0, 1, 2, 3], workers=1, max_tasks_per_worker=2):
             got.append(r)
     assert got == [0, 10] and e.value.unfinished == [2, 3]
+
+
+_BUILT: list[int] = []
+
+
+def _build(value: int) -> None:
+    """The pool's initializer: what a worker builds once (an env, in eval-reveal)."""
+    _BUILT.append(value)
+
+
+def _built_plus_or_crash(x: int) -> tuple[int, int]:
+    if x == 2:
+        os.kill(os.getpid(), signal.SIGSEGV)
+    return os.getpid(), _BUILT[0] + x
+
+
+def test_a_persistent_pool_keeps_its_workers_and_survives_a_crash():
+    with WorkerPool(2, _build, (100,)) as pool:
+        first = pool.map(_built_plus_or_crash, [0, 1, 3])
+        assert [v for _, v in first] == [100, 101, 103]  # job order, the initializer's state
+        again = pool.map(_built_plus_or_crash, [4, 5])
+        assert len({p for p, _ in first + again}) <= 2  # the same two workers served both
+        with pytest.raises(WorkerDied):
+            pool.map(_built_plus_or_crash, [1, 2])
+        assert [v for _, v in pool.map(_built_plus_or_crash, [6])] == [106]  # a fresh pool
+    with pytest.raises(ValueError, match="workers=0"):
+        WorkerPool(0, _build)

@@ -12,7 +12,6 @@ after each (the views in between do not move objects).
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -36,6 +35,7 @@ from mem_maniskill.fileio import write_json_atomic
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.occlusion import hidden_share
+from mem_maniskill.parallel import WorkerDied, WorkerPool
 from mem_maniskill.planning.records import StepRecord
 
 
@@ -209,7 +209,7 @@ def _run_candidates(env, pool, seed, state, cands, grid, before, workers) -> lis
         done = _try_candidates(env, seed, state, indexed, grid, before)
     else:
         jobs = [(seed, state, indexed[w::workers], grid, before) for w in range(workers)]
-        done = [r for part in pool.map(_worker_job, jobs) for r in part]
+        done = [r for part in pool.map(_worker_job, jobs) for r in part]  # WorkerDied: a crash
     return [row for _, row in sorted(done, key=lambda t: t[0])]
 
 
@@ -331,30 +331,43 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
             "use a new --out"
         )
     path.parent.mkdir(parents=True, exist_ok=True)
+    crashed: dict[str, str] = previous.get("crashed", {})
+    todo = [s for s in seeds if str(s) not in done and str(s) not in crashed]
     env = make_shelf_env(num_envs=cfg.subscenes, obs_mode="none", task_config=cfg.task)
     pool = None
     if mode == "fan" and cfg.workers > 1:
-        ctx = mp.get_context("forkserver")
-        pool = ctx.Pool(cfg.workers, initializer=_worker_init, initargs=(cfg.task,))
+        pool = WorkerPool(cfg.workers, _worker_init, (cfg.task,))
     try:
-        for seed in tqdm([s for s in seeds if str(s) not in done], desc="eval-reveal"):
+        for seed in tqdm(todo, desc="eval-reveal"):
             reset_scene(env, seed)
             grid = GridSpec.preset("coarse", env.unwrapped.task_config.shelf.interior_min)
-            if mode == "replay":
-                scene = _replay_scene(env, seed, grid, cfg)
-            else:
-                scene = _fan_scene(env, pool, seed, grid, cfg)
+            try:
+                scene = _scene(env, pool, seed, grid, cfg, mode)
+            except WorkerDied as e:  # a simulator crash in a worker: name the scene, go on
+                crashed[str(seed)] = str(e)
+                scene = None
             if scene is not None:
                 done[str(seed)] = scene
-            write_json_atomic(path, {"mode": mode, "settings": settings, "scenes": done})
+            write_json_atomic(path, _record(mode, settings, done, crashed))
     finally:
         if pool is not None:
             pool.close()
-            pool.join()
         env.close()
-    result = {"mode": mode, "settings": settings, "scenes": done, **_means(done, mode)}
+    result = _record(mode, settings, done, crashed) | _means(done, mode)
     write_json_atomic(path, result)
     return result
+
+
+def _scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig, mode: str) -> dict | None:
+    if mode == "replay":
+        return _replay_scene(env, seed, grid, cfg)
+    return _fan_scene(env, pool, seed, grid, cfg)
+
+
+def _record(mode: str, settings: dict | None, done: dict, crashed: dict) -> dict:
+    """The results file: scenes done, and scenes whose worker crashed (skipped on resume,
+    left out of the means)."""
+    return {"mode": mode, "settings": settings, "scenes": done, "crashed": crashed}
 
 
 def _means(scenes: dict, mode: str) -> dict:
