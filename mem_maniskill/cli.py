@@ -240,7 +240,9 @@ def eval_reveal(cfg: EvalRevealConfig) -> None:
     result = run(cfg)
     for seed, r in result["scenes"].items():
         if result["mode"] == "replay":
-            print(f"{seed}: hidden fraction {r['hidden']} after {len(r['pushes'])} pushes")
+            for trial, e in r["episodes"].items():
+                n = len(e["pushes"])
+                print(f"{seed}/{trial}: hidden fraction {e['hidden']} after {n} pushes")
         else:
             best = r["best"]
             tail = (

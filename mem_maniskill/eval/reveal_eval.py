@@ -79,8 +79,9 @@ class EvalRevealConfig:
     out: Path = Path("runs/eval_reveal.json")
     """Per-scene results, written after each scene; scenes already there are skipped."""
     pictures: bool = False
-    """replay: also write OUT_<seed>.png per scene (true labels, hidden object cells dark;
-    reset scene, then after each push, the push in red)."""
+    """replay: also write OUT_<seed>.png per episode with pushes (OUT_<seed>_<trial>.png for
+    trials after the first; true labels, hidden object cells dark; reset scene, then after
+    each push, the push in red)."""
 
     def validate(self) -> None:
         if self.objects < 1:
@@ -293,15 +294,34 @@ def _fan_scene(env, pool, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> d
     }
 
 
+def _episode_files(replay: Path, seed: int) -> dict[str, Path]:
+    """Trial -> steps.jsonl of scene `seed` in a method folder: OUT/<method>/<seed>/<trial>/
+    as `mem eval-planning` writes it, or OUT/<method>/<seed>/ of older runs (trial 0)."""
+    folder = replay / str(seed)
+    files = {p.parent.name: p for p in folder.glob("*/steps.jsonl") if p.parent.name.isdigit()}
+    if (folder / "steps.jsonl").is_file():
+        files.setdefault("0", folder / "steps.jsonl")
+    return dict(sorted(files.items(), key=lambda kv: int(kv[0])))
+
+
 def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict | None:
-    steps = cfg.replay / str(seed) / "steps.jsonl"
-    if not steps.is_file():
+    """Every recorded episode of scene `seed`, its pushes replayed from the reset scene."""
+    files = _episode_files(Path(cfg.replay), seed)
+    if not files:
         return None
+    episodes = {}
+    for trial, steps in files.items():
+        reset_scene(env, seed)
+        episodes[trial] = _replay_episode(env.unwrapped, grid, steps, cfg, seed, trial)
+    return {"episodes": episodes}
+
+
+def _replay_episode(u, grid: GridSpec, steps: Path, cfg, seed: int, trial: str) -> dict:
+    """The true hidden share of the reset scene and after each of the episode's pushes."""
     records = [
         StepRecord.from_json(json.loads(x)) for x in steps.read_text().splitlines() if x.strip()
     ]
     pushes = [r for r in records if r.kind == "push"]
-    u = env.unwrapped
     panels = [scene_hidden_cells(u, grid)]
     rows = []
     for r in pushes:
@@ -309,8 +329,10 @@ def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict
         panels.append(scene_hidden_cells(u, grid))
     hidden = [round(hidden_share(*panel), 4) for panel in panels]
     if cfg.pictures and pushes:
-        png = cfg.out.with_name(f"{cfg.out.stem}_{seed}.png")
-        imageio.imwrite(png, reveal_figure(panels, [r.push for r in pushes], grid))
+        name = f"{cfg.out.stem}_{seed}" + (f"_{trial}" if trial != "0" else "")
+        imageio.imwrite(
+            cfg.out.with_name(f"{name}.png"), reveal_figure(panels, [r.push for r in pushes], grid)
+        )
     return {"hidden": hidden, "delta": round(hidden[-1] - hidden[0], 4), "pushes": rows}
 
 
@@ -375,12 +397,13 @@ def _means(scenes: dict, mode: str) -> dict:
     if not vals:
         return {}
     if mode == "replay":
-        with_push = [v for v in vals if v["pushes"]]
+        with_push = [e for v in vals for e in v["episodes"].values() if e["pushes"]]
         return {
-            "mean_delta": round(float(np.mean([v["delta"] for v in with_push])), 4)
+            "mean_delta": round(float(np.mean([e["delta"] for e in with_push])), 4)
             if with_push
             else None,
             "episodes_with_pushes": len(with_push),
+            "episodes_revealing": sum(e["delta"] < 0 for e in with_push),
         }
     fed = [v for v in vals if v["best"] is not None]
     safe = [v for v in fed if v.get("best_without_fall") is not None]

@@ -40,7 +40,7 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
     assert again["scenes"]["200001"] == scene
     # Replaying that push from the reset scene gives the same hidden fraction (physics is
     # deterministic on the CPU).
-    episode = tmp_path / "method" / "200001"
+    episode = tmp_path / "method" / "200001" / "0"  # eval-planning's OUT/<method>/<seed>/<trial>
     episode.mkdir(parents=True)
 
     env = make_shelf_env(obs_mode="none")
@@ -68,10 +68,11 @@ def test_fan_then_replay_of_its_best_push_measure_the_same_scene(tmp_path, capsy
             seeds="200001", replay=tmp_path / "method", out=tmp_path / "replay.json", pictures=True
         )
     )
-    r = res["scenes"]["200001"]
+    r = res["scenes"]["200001"]["episodes"]["0"]
     assert r["hidden"][0] == before
     assert r["hidden"][1] == pytest.approx(best["hidden"], abs=0.005)
     assert res["episodes_with_pushes"] == 1
+    assert res["episodes_revealing"] == int(r["delta"] < 0)
     # The picture: reset scene and after the push, side by side, hidden cells dark.
     png = imageio.imread(tmp_path / "replay_200001.png")
     assert png.shape[0] == 240 and png.shape[1] > 1.8 * 240 and png.shape[2] in (3, 4)
