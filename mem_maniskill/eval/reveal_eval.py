@@ -317,7 +317,17 @@ def _replay_scene(env, seed: int, grid: GridSpec, cfg: EvalRevealConfig) -> dict
 
 
 def _replay_episode(u, grid: GridSpec, steps: Path, cfg, seed: int, trial: str) -> dict:
-    """The true hidden share of the reset scene and after each of the episode's pushes."""
+    result, figure = replay_pushes(u, grid, steps)
+    if cfg.pictures and figure is not None:
+        name = f"{cfg.out.stem}_{seed}" + (f"_{trial}" if trial != "0" else "")
+        imageio.imwrite(cfg.out.with_name(f"{name}.png"), figure)
+    return result
+
+
+def replay_pushes(u, grid: GridSpec, steps: Path) -> tuple[dict, np.ndarray | None]:
+    """The true hidden share (`hidden_share`) of the scene of env `u` as it is (reset it
+    first) and after each push of an episode's steps.jsonl, executed again in order; and
+    the reveal picture (`reveal_figure`; None when the episode did not push)."""
     records = [
         StepRecord.from_json(json.loads(x)) for x in steps.read_text().splitlines() if x.strip()
     ]
@@ -328,12 +338,8 @@ def _replay_episode(u, grid: GridSpec, steps: Path, cfg, seed: int, trial: str) 
         rows.append({"step": r.step} | _execute(u, asdict(r.push)))
         panels.append(scene_hidden_cells(u, grid))
     hidden = [round(hidden_share(*panel), 4) for panel in panels]
-    if cfg.pictures and pushes:
-        name = f"{cfg.out.stem}_{seed}" + (f"_{trial}" if trial != "0" else "")
-        imageio.imwrite(
-            cfg.out.with_name(f"{name}.png"), reveal_figure(panels, [r.push for r in pushes], grid)
-        )
-    return {"hidden": hidden, "delta": round(hidden[-1] - hidden[0], 4), "pushes": rows}
+    figure = reveal_figure(panels, [r.push for r in pushes], grid) if pushes else None
+    return {"hidden": hidden, "delta": round(hidden[-1] - hidden[0], 4), "pushes": rows}, figure
 
 
 def eval_reveal(cfg: EvalRevealConfig) -> dict:

@@ -33,6 +33,7 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.fileio import config_json, output_lock, write_json_atomic
+from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.loop import EpisodeConfig, EpisodeLog, StepContext, get_method
 
 
@@ -54,6 +55,10 @@ class RunConfig:
     """Write rollout.mp4 (renders during motions: slower)."""
     frame_every: int = 4
     """Video: keep every n-th frame during arm motions (control steps)."""
+    reveal: bool = False
+    """After the episode, execute its pushes again from the reset scene and measure the true
+    hidden share (object cells no fixed view sees) before and after each: reveal.json and
+    the before/after picture reveal.png (`mem eval-reveal --replay` for one episode)."""
     record: Path | None = None
     """Also record the episode with ManiSkill's RecordEpisode into this folder (video of every
     control step, trajectory.h5/.json for `replay_trajectory`)."""
@@ -75,7 +80,14 @@ class RunConfig:
         self.episode.validate()
 
 
-RUN_FILES = ("steps.jsonl", "summary.json", "rollout.mp4", "push_stages_*.png")
+RUN_FILES = (
+    "steps.jsonl",
+    "summary.json",
+    "rollout.mp4",
+    "push_stages_*.png",
+    "reveal.json",
+    "reveal.png",
+)
 """What a run writes into its folder (a rerun deletes these first)."""
 
 
@@ -168,8 +180,23 @@ def run(cfg: RunConfig) -> EpisodeLog:
                 cfg.trial,
                 rec.scorer,
             )
+            if cfg.reveal:
+                _reveal(env.unwrapped, cfg.seed, out)
         finally:
             rec.close(out)
             env.close()
         write_json_atomic(out / "summary.json", {**log.summary, "config": config_json(cfg)})
     return log
+
+
+def _reveal(u, seed: int, out: Path) -> None:
+    """reveal.json (and reveal.png when the episode pushed): its pushes replayed on the
+    reset scene, the true hidden share before and after each."""
+    from mem_maniskill.eval.reveal_eval import replay_pushes
+
+    u.reset(seed=seed)  # the unwrapped env: a recorded trajectory gets no extra episode
+    grid = GridSpec.preset("coarse", u.task_config.shelf.interior_min)
+    result, figure = replay_pushes(u, grid, out / "steps.jsonl")
+    write_json_atomic(out / "reveal.json", result)
+    if figure is not None:
+        imageio.imwrite(out / "reveal.png", figure)

@@ -36,13 +36,20 @@ def recorded(tmp_path_factory):
     (out / LOCK_NAME).write_text(str(dead.pid))  # left by a run that died: taken over
     for name in ("rollout.mp4", "push_stages_009.png", "notes.txt"):
         (out / name).write_text("old")
-    main(RUN + ["--out", str(out), "--record", str(rec), *SMALL])
+    main(RUN + ["--out", str(out), "--record", str(rec), "--reveal", *SMALL])
     return out, rec
 
 
 def test_run_owns_its_folder_and_clears_its_stale_files(recorded):
     out, _ = recorded
-    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "steps.jsonl", "summary.json"]
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["notes.txt", "reveal.json", "steps.jsonl", "summary.json"]  # no reveal.png
+
+
+def test_reveal_of_an_episode_without_pushes_is_the_scene_s_hidden_share(recorded):
+    reveal = json.loads((recorded[0] / "reveal.json").read_text())
+    assert reveal["pushes"] == [] and reveal["delta"] == 0.0
+    assert len(reveal["hidden"]) == 1 and 0.05 < reveal["hidden"][0] < 0.6
 
 
 def test_record_writes_video_and_every_control_step(recorded):
