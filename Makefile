@@ -2,11 +2,15 @@
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SEED ?= 3
-STEPS ?= 12
+# `make demo`: the full loop (POMDP views, informed pushes, shipped CNABU weights) on a hard
+# test scene whose informed push reveals hidden objects; `make demo-fusion`: classical fusion.
+SEED ?= 200022
+BUDGET ?= 8
 OUT ?= runs/demo
+FUSION_SEED ?= 3
+FUSION_STEPS ?= 12
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo demo-fusion test lint bench clean
 
 $(STAMP): pyproject.toml scripts/setup.sh scripts/setup_system.sh
 	bash scripts/setup.sh $(VENV)
@@ -15,7 +19,10 @@ $(STAMP): pyproject.toml scripts/setup.sh scripts/setup_system.sh
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/mem demo --seed $(SEED) --steps $(STEPS) --out $(OUT)
+	$(VENV)/bin/mem run --method pomdp-cnabu-informed --seed $(SEED) --budget $(BUDGET) --reveal --out $(OUT)
+
+demo-fusion: $(STAMP)
+	$(VENV)/bin/mem demo --seed $(FUSION_SEED) --steps $(FUSION_STEPS) --out runs/demo_fusion
 
 test: $(STAMP)
 	$(PY) -m pytest -q
