@@ -144,6 +144,63 @@ def method_row(eps: list[Episode]) -> MethodRow:
     )
 
 
+RECOVERY_VIEWS = 3
+"""A push is recovered when the map RECOVERY_VIEWS views after it is at least as good as
+just before it."""
+
+
+@dataclass
+class PushBehaviour:
+    """Whether a method wants its pushes and survives them."""
+
+    episodes: int
+    episodes_with_pushes: int
+    pushes_per_episode: float
+    push_preferred_pct: float | None
+    """Steps with push candidates where max VIG_push beat Delta_view x VIG_nbv, VIG_nbv being
+    the best fixed-set view's gain the selector compares with (% of those steps)."""
+    recovery_pushes: int
+    """Executed pushes followed by RECOVERY_VIEWS views within the episode."""
+    recovery_occ: MeanStd | None
+    """Occ. mIoU RECOVERY_VIEWS views after the push minus just before it."""
+    recovery_sem: MeanStd | None
+    recovered_pct: float | None
+    """Pushes whose sem. mIoU RECOVERY_VIEWS views later is at least the one before (%)."""
+
+
+def push_behaviour(eps: list[Episode], delta_view: float) -> PushBehaviour:
+    """Pushes per episode, how often the selector preferred a push, and recovery."""
+    scored = [s for e in eps for s in e.steps if s.vig_push]
+    # The selector weighs the pushes against the best fixed-set view (vig_best_view).
+    preferred = [
+        max(s.vig_push) > delta_view * (s.vig_nbv if s.vig_best_view is None else s.vig_best_view)
+        for s in scored
+    ]
+    occ, sem = [], []
+    for e in eps:
+        for i, s in enumerate(e.steps):
+            after = e.steps[i + 1 : i + 1 + RECOVERY_VIEWS]
+            executed = s.kind == "push" and s.events is not None and s.events.executed
+            if not executed or i == 0 or len(after) < RECOVERY_VIEWS:
+                continue
+            if any(a.kind != "view" for a in after) or after[-1].sem_miou is None:
+                continue
+            before = e.steps[i - 1]
+            occ.append(after[-1].occ_miou - before.occ_miou)
+            sem.append(after[-1].sem_miou - before.sem_miou)
+    pushes = [e.summary["num_pushes"] for e in eps]
+    return PushBehaviour(
+        episodes=len(eps),
+        episodes_with_pushes=sum(n > 0 for n in pushes),
+        pushes_per_episode=round(float(np.mean(pushes)), 3) if eps else 0.0,
+        push_preferred_pct=round(100 * float(np.mean(preferred)), 1) if preferred else None,
+        recovery_pushes=len(sem),
+        recovery_occ=MeanStd.of(occ),
+        recovery_sem=MeanStd.of(sem),
+        recovered_pct=round(100 * float(np.mean([d >= 0 for d in sem])), 1) if sem else None,
+    )
+
+
 _SCENE_KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes", "collision")
 
 
@@ -174,6 +231,11 @@ def report(out: Path, paper: Path | None = None) -> dict:
         "all": paired_differences(scenes, methods, suite.seeds),
         "occlusion_heavy": paired_differences(scenes, methods, heavy),
     }
+    pushing = {
+        m: push_behaviour(episodes[m], suite.episode.selector.delta_view)
+        for m in methods
+        if get_method(m).pushes != "none"
+    }
     done = sum(len(v) for v in episodes.values())
     result = {
         "suite": suite.name,
@@ -187,6 +249,7 @@ def report(out: Path, paper: Path | None = None) -> dict:
         "occlusion_heavy": {m: asdict(r) for m, r in heavy_table.items()},
         "per_scene": scenes,
         "paired": paired,
+        "pushing": {m: asdict(r) for m, r in pushing.items()},
     }
     write_json_atomic(out / "results.json", result)
     write_text_atomic(
@@ -303,7 +366,28 @@ def _markdown(result: dict, table, heavy_table, paper: dict[str, PaperRow]) -> s
         ]
     if result["paired"]["all"]:
         md += [_paired_markdown(result["paired"])]
+    if result["pushing"]:
+        md += [_pushing_markdown(result["pushing"])]
     return "\n".join(md)
+
+
+def _pushing_markdown(pushing: dict) -> str:
+    lines = [
+        f"Pushing: episodes with pushes, pushes per episode, steps where the selector preferred "
+        f"a push (VIG_push > Delta_view x VIG_nbv), and recovery ({RECOVERY_VIEWS} views after "
+        "an executed push minus just before it; pushes recovered in sem. mIoU):\n",
+        "| Method | Episodes with pushes | Pushes / episode | Push preferred | Pushes scored | "
+        "Recovery occ. | Recovery sem. | Recovered |",
+        "|---" * 8 + "|",
+    ]
+    for m, r in pushing.items():
+        occ, sem = (MeanStd(**v) if v else None for v in (r["recovery_occ"], r["recovery_sem"]))
+        lines.append(
+            f"| {m} | {r['episodes_with_pushes']}/{r['episodes']} | {r['pushes_per_episode']} | "
+            f"{_pct(r['push_preferred_pct'])} | {r['recovery_pushes']} | {_fmt(occ)} | "
+            f"{_fmt(sem)} | {_pct(r['recovered_pct'])} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _csv(tables: dict[str, dict[str, MethodRow]]) -> str:
