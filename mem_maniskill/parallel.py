@@ -8,6 +8,7 @@ one CPU each. Ray is an optional dependency (`pip install .[ray]`), imported onl
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -41,6 +42,9 @@ def connect_ray(address: str, num_cpus: int) -> None:
         return
     try:
         if address == "local":
+            # Ray starts its workers at nice 15 (background work): on a busy machine the
+            # episodes, which are this run's work, then get a few % of a CPU each.
+            os.environ.setdefault("RAY_worker_niceness", "0")
             ray.init(num_cpus=num_cpus, include_dashboard=False)
         else:
             ray.init(address=address)

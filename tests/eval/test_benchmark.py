@@ -18,6 +18,7 @@ from mem_maniskill.cli import main
 from mem_maniskill.cnabu.data import read_shard
 from mem_maniskill.cnabu.generate import GenerateConfig, generate
 from mem_maniskill.eval.planning_eval import EvalPlanningConfig, evaluate
+from mem_maniskill.parallel import connect_ray
 from mem_maniskill.planning.loop import EpisodeConfig
 
 SMALL = EpisodeConfig(camera_width=160, camera_height=120)
@@ -84,9 +85,16 @@ def test_trials_differ_and_resume_runs_nothing(pool_run):
 def ray_local():
     """A local Ray instance of 2 CPUs (the jobs' `ray="local"` joins it)."""
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
+    connect_ray("local", 2)
     yield
     ray.shutdown()
+
+
+def test_local_ray_workers_run_at_normal_priority(ray_local):
+    import ray
+
+    niceness = ray.remote(lambda: __import__("os").nice(0))  # a lambda travels by value
+    assert ray.get(niceness.remote()) == 0  # Ray's default is 15
 
 
 def _same_episodes(a, b) -> None:
