@@ -175,7 +175,8 @@ def _moved_to_push_config() -> dict[tuple[str, str], object]:
 
 def upgrade_recorded(config: dict) -> dict:
     """A summary's recorded config without the moved fields whose values are the push
-    config's (so episodes run before the move still count as run with the same config)."""
+    config's, and with the shipped NBV policies as None (their default) instead of a
+    checkout's path: episodes run before these changes still count as the same config."""
     episode = {
         k: dict(v) if isinstance(v, dict) else v for k, v in config.get("episode", {}).items()
     }
@@ -183,6 +184,10 @@ def upgrade_recorded(config: dict) -> dict:
         part = episode.get(sampler)
         if isinstance(part, dict) and key in part and part[key] == value:
             del part[key]
+    for key, name in (("policy", "nbv_sac.zip"), ("privileged_policy", "nbv_sac_privileged.zip")):
+        # Recorded as the shipped file's path in some checkout before the default became None.
+        if str(episode.get(key, "")).endswith(f"assets/weights/{name}"):
+            episode[key] = None
     return {**config, "episode": episode} if "episode" in config else config
 
 

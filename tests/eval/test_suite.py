@@ -171,3 +171,6 @@ def test_episode_config_has_no_checkout_path_and_digests_the_rl_policy(tmp_path)
     mine = Suite("quick", suite.methods, suite.seeds, 1, 2, EpisodeConfig(policy=other))
     changed = mine.episode_config(EpisodeKey("rl-cnabu-view", 200001, 0))
     assert config_difference(rl, changed).startswith("episode.policy")
+    # Recorded before the default became None: the shipped file's path in some checkout.
+    old = {**rl, "episode": {**rl["episode"], "policy": "/old/checkout/assets/weights/nbv_sac.zip"}}
+    assert config_difference(upgrade_recorded(old), rl) is None
