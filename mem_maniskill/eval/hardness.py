@@ -55,6 +55,11 @@ def truth_hidden_cells(
     return hidden_cells(gt, poses, lambda occ, p: visibility(occ, p, grid, cfg), stop_below)
 
 
+def hardness_grid(u) -> GridSpec:
+    """The grid hidden shares are measured on (`HARDNESS_GRID` over the shelf of env `u`)."""
+    return GridSpec.preset(HARDNESS_GRID, u.task_config.shelf.interior_min)
+
+
 def scene_hidden_cells(
     u, grid: GridSpec, cfg: VIGConfig | None = None, env_index: int = 0
 ) -> tuple[torch.Tensor, torch.Tensor]:
@@ -97,7 +102,7 @@ def scene_hardness(
     u = env.unwrapped
     options = {"layout": layout, "reconfigure": True} if layout is not None else None
     env.reset(seed=seed, options=options)
-    grid = grid or GridSpec.preset(HARDNESS_GRID, u.task_config.shelf.interior_min)
+    grid = grid or hardness_grid(u)
     need = u.task_config.scene.min_hidden_objects
     gt = u.scene_ground_truth(grid)
     hidden = truth_hidden_cells(gt, u.task_config.shelf, grid, cfg, need if verdict_only else 0)

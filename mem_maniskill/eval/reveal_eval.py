@@ -26,6 +26,7 @@ from mem_maniskill.envs.pushing import ROLLS, PushConfig, PushResult, fan_direct
 from mem_maniskill.envs.shelf_env import make_shelf_env, reset_scene, restore_scene
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.hardness import (
+    hardness_grid,
     scene_hidden_cells,
     scene_hidden_fraction,
     truth_hidden_cells,
@@ -368,7 +369,7 @@ def eval_reveal(cfg: EvalRevealConfig) -> dict:
     try:
         for seed in tqdm(todo, desc="eval-reveal"):
             reset_scene(env, seed)
-            grid = GridSpec.preset("coarse", env.unwrapped.task_config.shelf.interior_min)
+            grid = hardness_grid(env.unwrapped)
             try:
                 scene = _scene(env, pool, seed, grid, cfg, mode)
             except WorkerDied as e:  # a simulator crash in a worker: name the scene, go on

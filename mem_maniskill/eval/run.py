@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.episode import GroundTruthScorer, scored_episode
+from mem_maniskill.eval.hardness import hardness_grid
 from mem_maniskill.eval.visualize import (
     informed_figure,
     label_image,
@@ -33,7 +34,6 @@ from mem_maniskill.eval.visualize import (
     upscale,
 )
 from mem_maniskill.fileio import config_json, output_lock, write_json_atomic
-from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.loop import EpisodeConfig, EpisodeLog, StepContext, get_method
 
 
@@ -195,8 +195,7 @@ def _reveal(u, seed: int, out: Path) -> None:
     from mem_maniskill.eval.reveal_eval import replay_pushes
 
     u.reset(seed=seed)  # the unwrapped env: a recorded trajectory gets no extra episode
-    grid = GridSpec.preset("coarse", u.task_config.shelf.interior_min)
-    result, figure = replay_pushes(u, grid, out / "steps.jsonl")
+    result, figure = replay_pushes(u, hardness_grid(u), out / "steps.jsonl")
     write_json_atomic(out / "reveal.json", result)
     if figure is not None:
         imageio.imwrite(out / "reveal.png", figure)
