@@ -58,6 +58,20 @@ def test_episode_lasts_the_budget_and_views_lower_uncertainty(nbv_env):
     assert np.allclose(obs["actions"][-1], [0.8, -1, -0.5, -0.5, 0, -0.5])
 
 
+def test_seeded_resets_repeat_and_differ(nbv_env):
+    """The same seed and view give the same observation and reward; another seed another scene."""
+    view = np.array([0, -1, -0.5, 0, 0, -0.5], dtype=np.float32)
+
+    def first_view(seed: int):
+        nbv_env.reset(seed=seed)
+        obs, r, *_ = nbv_env.step(view)
+        return obs, r
+
+    (a, ra), (b, _), (c, rc) = first_view(4), first_view(5), first_view(4)
+    assert all(np.array_equal(a[k], c[k]) for k in a) and ra == rc
+    assert not np.array_equal(a["heights"], b["heights"])
+
+
 def test_infeasible_view_is_penalised_with_an_empty_observation(nbv_env):
     nbv_env.reset(seed=3)
     u = nbv_env.unwrapped
