@@ -20,6 +20,7 @@ from mem_maniskill.eval.push_eval import EvalPushConfig
 from mem_maniskill.eval.report import ReportConfig
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
+from mem_maniskill.parallel import end_workers_on_sigterm
 from mem_maniskill.rl.train import TrainNBVConfig
 
 
@@ -280,6 +281,7 @@ COMMANDS = {
 def main(args: list[str] | None = None) -> None:
     """Parse `args` (default: sys.argv) into one job's config and run it."""
     cfg = tyro.extras.subcommand_cli_from_dict({k: c for k, (c, _) in COMMANDS.items()}, args=args)
+    end_workers_on_sigterm()
     for config_type, job in COMMANDS.values():
         if isinstance(cfg, config_type):
             job(cfg)

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import os
+import signal
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
@@ -29,6 +31,22 @@ class WorkerDied(RuntimeError):
             f"a worker process died without a result (killed by a signal: a crash in native "
             f"code or out of memory); jobs {unfinished} are unfinished"
         )
+
+
+def end_workers_on_sigterm() -> None:
+    """Make SIGTERM (`kill PID`) end this process's worker processes too, then exit (143).
+
+    By default SIGTERM kills only this process: the workers of a forkserver pool (and of SB3's
+    SubprocVecEnv) are not in its signal path and would run their current job to the end
+    with nobody to take the result. Ctrl-C reaches the whole process group and needs no help."""
+
+    def _end(signum: int, frame) -> None:
+        for child in mp.active_children():
+            child.terminate()
+        raise SystemExit(128 + signum)
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _end)
 
 
 def connect_ray(address: str, num_cpus: int) -> None:

@@ -68,3 +68,42 @@ def test_a_persistent_pool_keeps_its_workers_and_survives_a_crash():
         assert [v for _, v in pool.map(_built_plus_or_crash, [6])] == [106]  # a fresh pool
     with pytest.raises(ValueError, match="workers=0"):
         WorkerPool(0, _build)
+
+
+_SLEEPING_POOL = """
+import multiprocessing as mp, threading, time
+from mem_maniskill.parallel import WorkerPool, end_workers_on_sigterm
+end_workers_on_sigterm()
+def report():
+    time.sleep(2)
+    print(" ".join(str(p.pid) for p in mp.active_children()), flush=True)
+threading.Thread(target=report, daemon=True).start()
+with WorkerPool(1, time.sleep, (0,)) as pool:
+    pool.map(time.sleep, [120])
+"""
+
+
+def _running(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+def test_sigterm_ends_the_pool_workers_too():
+    """`kill PID` of a job with a worker pool leaves no worker running its job on."""
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-c", _SLEEPING_POOL], stdout=subprocess.PIPE)
+    workers = [int(p) for p in proc.stdout.readline().split()]
+    assert workers and all(_running(p) for p in workers)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=30) == 128 + signal.SIGTERM
+    deadline = time.time() + 10
+    while any(_running(p) for p in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not any(_running(p) for p in workers)
