@@ -5,7 +5,8 @@ columns (final occupancy and semantic mIoU and mAD, each mean ± std over trials
 per-trial means over scenes, as the paper; NumPush mean ± std over episodes; the share of
 episodes with a collision), Table I's timings (view selection, push selection, iteration:
 mean ± std over steps), the same over the occlusion-heavy half of the scenes (hidden
-fraction >= median, OUT/scenes.json) and pushing minus view-only methods paired per scene.
+fraction >= median, OUT/scenes.json), the maps after 10, 20 and 40 actions, and pushing
+minus view-only methods paired per scene.
 results.md puts the paper's values (tasks/benchmark/paper_values.yaml) beside ours;
 results.csv and results.json hold ours; miou_curves.png the mIoUs over the steps
 (mean ± std over episodes).
@@ -204,6 +205,39 @@ def push_behaviour(eps: list[Episode], delta_view: float) -> PushBehaviour:
 _SCENE_KEYS = ("final_occ_miou", "final_sem_miou", "displacement_m", "num_pushes", "collision")
 
 
+CHECKPOINT_STEPS = (10, 20, 40)
+"""The steps at which `at_steps` reads the maps (the budget is added when it is not one)."""
+
+
+@dataclass
+class AtStep:
+    """One method's maps after a given number of actions, mean ± std over episodes."""
+
+    step: int
+    episodes: int
+    occ_miou: MeanStd | None
+    sem_miou: MeanStd | None
+
+
+def at_steps(eps: list[Episode], budget: int) -> list[AtStep]:
+    """The map after 10, 20, 40 actions (and the budget), up to the budget. An episode that
+    ended earlier (map complete, or a collision) counts with its last map."""
+    marks = sorted({s for s in CHECKPOINT_STEPS if s <= budget} | {budget})
+    rows = []
+    for mark in marks:
+        last = [next((r for r in reversed(e.steps) if r.step <= mark), None) for e in eps]
+        last = [r for r in last if r is not None]
+        rows.append(
+            AtStep(
+                mark,
+                len(last),
+                MeanStd.of([r.occ_miou for r in last]),
+                MeanStd.of([r.sem_miou for r in last]),
+            )
+        )
+    return rows
+
+
 def per_scene(eps: list[Episode]) -> dict[str, dict[str, float]]:
     """The final numbers of each scene, averaged over its finished trials."""
     by_seed = defaultdict(list)
@@ -236,6 +270,7 @@ def report(out: Path, paper: Path | None = None) -> dict:
         for m in methods
         if get_method(m).pushes != "none"
     }
+    steps = {m: at_steps(episodes[m], suite.budget) for m in methods}
     done = sum(len(v) for v in episodes.values())
     result = {
         "suite": suite.name,
@@ -250,6 +285,7 @@ def report(out: Path, paper: Path | None = None) -> dict:
         "per_scene": scenes,
         "paired": paired,
         "pushing": {m: asdict(r) for m, r in pushing.items()},
+        "at_steps": {m: [asdict(r) for r in rows] for m, rows in steps.items()},
     }
     write_json_atomic(out / "results.json", result)
     write_text_atomic(
@@ -364,11 +400,31 @@ def _markdown(result: dict, table, heavy_table, paper: dict[str, PaperRow]) -> s
             "median):\n",
             _table(heavy_table, _QUALITY, None),
         ]
+    if result["at_steps"]:
+        md += [_at_steps_markdown(result["at_steps"])]
     if result["paired"]["all"]:
         md += [_paired_markdown(result["paired"])]
     if result["pushing"]:
         md += [_pushing_markdown(result["pushing"])]
     return "\n".join(md)
+
+
+def _at_steps_markdown(at: dict) -> str:
+    marks = [r["step"] for r in next(iter(at.values()))]
+    lines = [
+        "Map quality after a number of actions: occ. / sem. mIoU, mean ± std over episodes "
+        "(an episode that ended earlier counts with its last map):\n",
+        "| Method | " + " | ".join(f"Step {k}" for k in marks) + " |",
+        "|---" * (len(marks) + 1) + "|",
+    ]
+    for m, rows in at.items():
+        cells = [
+            f"{_fmt(MeanStd(**r['occ_miou']) if r['occ_miou'] else None)} / "
+            f"{_fmt(MeanStd(**r['sem_miou']) if r['sem_miou'] else None)}"
+            for r in rows
+        ]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def _pushing_markdown(pushing: dict) -> str:

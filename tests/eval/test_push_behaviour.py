@@ -46,3 +46,23 @@ def test_recovery_and_preference_of_pushes():
     assert r.recovery_pushes == 2
     assert r.recovery_sem.mean == pytest.approx((0.05 - 0.1) / 2, abs=1e-4)
     assert r.recovered_pct == 50.0 and r.recovery_occ.mean == 0.0
+
+
+def test_maps_after_10_20_and_the_budget():
+    """at_steps reads each episode's map after k actions; an episode that ended early counts
+    with its last map."""
+    from mem_maniskill.eval.report import at_steps
+
+    full = [_step(k, "view", k / 100) for k in range(1, 26)]
+    short = [_step(k, "view", 0.5) for k in range(1, 13)]  # ended after 12 actions
+    eps = [
+        Episode(EpisodeKey("random-view", 1, 0), {}, full),
+        Episode(EpisodeKey("random-view", 2, 0), {}, short),
+    ]
+    rows = at_steps(eps, budget=25)
+    assert [r.step for r in rows] == [10, 20, 25]
+    assert [r.episodes for r in rows] == [2, 2, 2]
+    assert rows[0].sem_miou.mean == pytest.approx((0.10 + 0.5) / 2)
+    assert rows[1].sem_miou.mean == pytest.approx((0.20 + 0.5) / 2)
+    assert rows[2].sem_miou.mean == pytest.approx((0.25 + 0.5) / 2)
+    assert [r.step for r in at_steps(eps, budget=40)] == [10, 20, 40]
