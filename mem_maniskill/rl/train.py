@@ -198,6 +198,11 @@ def evaluate_policy_miou(model: SAC, env, seeds: list[int]) -> dict:
     }
 
 
+def last_multiple(step: int, every: int) -> int:
+    """The last multiple of `every` at or before `step`: where a periodic job last fell due."""
+    return step - step % every
+
+
 class _Progress(BaseCallback):
     """Progress bar, atomic checkpoints with the replay buffer, periodic evaluation."""
 
@@ -215,7 +220,9 @@ class _Progress(BaseCallback):
         self.t0 = time.time()
 
     def _on_training_start(self) -> None:
-        self.last_ckpt = self.last_eval = self.num_timesteps
+        # On the interval grid, also after a resume: a run resumed at 1500 evaluates at 2000.
+        self.last_eval = last_multiple(self.num_timesteps, self.cfg.eval_every)
+        self.last_ckpt = last_multiple(self.num_timesteps, self.cfg.checkpoint_every)
         self.bar = tqdm(total=self.total, initial=self.num_timesteps, desc="train-nbv")
 
     def _on_step(self) -> bool:
