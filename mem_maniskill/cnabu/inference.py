@@ -129,12 +129,27 @@ def load_observation_updater(
 
 
 class PushPredictor:
-    """The manipulation CNABU: belief + push -> post-push belief and P(changed) per cell."""
+    """The manipulation CNABU: belief + push -> post-push belief and P(changed) per cell.
 
-    def __init__(self, model: PushCNABU, grid: GridSpec, device: str = "cpu"):
+    `temper_occupancy`: scale each column's predicted occupancy evidence by 1 - P(changed).
+    The network is most confident exactly where the scene changed (on the push validation
+    set its occupancy uncertainty there is 0.6 x that of unchanged cells, while P(changed)
+    finds them: 0.64 vs 0.16); tempered, the post-push map is the same but honest about
+    what the push may have moved, so the next views overwrite it (occupancy ECE 0.054 ->
+    0.044, semantics untouched)."""
+
+    def __init__(
+        self, model: PushCNABU, grid: GridSpec, device: str = "cpu", temper_occupancy=False
+    ):
         self.model = model.to(device).eval()
         self.grid = grid
         self.device = device
+        self.temper_occupancy = temper_occupancy
+
+    def _honest(self, belief: Belief, p_changed: torch.Tensor) -> tuple[Belief, torch.Tensor]:
+        if self.temper_occupancy:
+            belief = belief.with_occupancy_evidence_scaled(1 - p_changed)
+        return belief, p_changed
 
     @torch.no_grad()
     def predict(self, belief: Belief, swept: SweptVolume) -> tuple[Belief, torch.Tensor]:
@@ -142,7 +157,8 @@ class PushPredictor:
         maps = push_maps(swept, self.grid)
         b = belief.to(self.device)
         rigid = rigid_push(b, swept, self.grid) if self.model.cfg.base == "rigid" else None
-        return self.model(b, maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device), rigid)
+        maps = maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device)
+        return self._honest(*self.model(b, maps, rigid))
 
     @torch.no_grad()
     def predict_pushes(
@@ -160,12 +176,12 @@ class PushPredictor:
         rigid = None
         if self.model.cfg.base == "rigid":
             rigid = Belief.cat([rigid_push(b, s, self.grid) for s in swept])
-        return self.model(many, maps, rigid)
+        return self._honest(*self.model(many, maps, rigid))
 
 
 def load_push_predictor(
-    path: str | os.PathLike | None = None, device: str = "cpu"
+    path: str | os.PathLike | None = None, device: str = "cpu", temper_occupancy: bool = False
 ) -> PushPredictor:
     """The manipulation CNABU from `path` (default: the shipped weights)."""
     model, grid = _load(path, "push", PushCNABU)
-    return PushPredictor(model, grid, device)
+    return PushPredictor(model, grid, device, temper_occupancy)

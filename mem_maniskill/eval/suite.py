@@ -173,13 +173,21 @@ def _moved_to_push_config() -> dict[tuple[str, str], object]:
     }
 
 
+ADDED_EPISODE_FIELDS = {"post_push_occupancy": "model"}
+"""Episode fields added after results were recorded, with the value that matches how those
+episodes ran."""
+
+
 def upgrade_recorded(config: dict) -> dict:
     """A summary's recorded config without the moved fields whose values are the push
-    config's, and with the shipped NBV policies as None (their default) instead of a
-    checkout's path: episodes run before these changes still count as the same config."""
+    config's, with the shipped NBV policies as None (their default) instead of a checkout's
+    path, and with fields added since at the value they ran with: episodes run before these
+    changes still count as the same config."""
     episode = {
         k: dict(v) if isinstance(v, dict) else v for k, v in config.get("episode", {}).items()
     }
+    for key, value in ADDED_EPISODE_FIELDS.items():
+        episode.setdefault(key, value)
     for (sampler, key), value in _moved_to_push_config().items():
         part = episode.get(sampler)
         if isinstance(part, dict) and key in part and part[key] == value:

@@ -64,6 +64,13 @@ class Belief:
     def clone(self) -> Belief:
         return Belief(self.alpha.clone(), self.beta.clone(), self.lam.clone())
 
+    def with_occupancy_evidence_scaled(self, keep: torch.Tensor) -> Belief:
+        """The belief with each column's occupancy evidence (alpha - 1, beta - 1) scaled by
+        `keep` [B, X, Y] in [0, 1]: 0 returns those voxels to the uniform prior, 1 keeps them.
+        The expected occupancy keeps its side of 0.5, so the thresholded map is unchanged."""
+        k = keep.clamp(0, 1)[..., None]
+        return Belief(1 + (self.alpha - 1) * k, 1 + (self.beta - 1) * k, self.lam)
+
     def occupancy_prob(self) -> torch.Tensor:
         """Expected occupancy E[Beta] per voxel, [B, X, Y, Z]."""
         return self.alpha / (self.alpha + self.beta)

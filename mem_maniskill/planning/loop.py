@@ -108,6 +108,10 @@ class EpisodeConfig:
     """Observation CNABU (default: the shipped assets/weights/cnabu_obs.pt)."""
     push_weights: Path | None = None
     """Manipulation CNABU (default: the shipped assets/weights/cnabu_push.pt)."""
+    post_push_occupancy: Literal["model", "tempered"] = "model"
+    """The post-push belief's occupancy: the push CNABU's as predicted, or "tempered": its
+    evidence scaled by 1 - P(changed) per column (`PushPredictor.temper_occupancy`), so that
+    the views after a push can overwrite what the push may have moved."""
     policy: Path | None = None
     """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
     assets/weights/nbv_sac.zip)."""
@@ -227,7 +231,9 @@ class _Episode:
         predictor: PushPredictor | None = None
         self.sampler: PushSampler | None = None
         if method.pushes != "none":
-            predictor = load_push_predictor(cfg.push_weights, cfg.device)
+            predictor = load_push_predictor(
+                cfg.push_weights, cfg.device, cfg.post_push_occupancy == "tempered"
+            )
             if predictor.grid.shape != self.grid.shape:
                 raise ValueError(
                     f"push model grid {predictor.grid.shape} != observation model grid "

@@ -53,6 +53,20 @@ def test_rigid_base_push_weights_carry_a_box_with_the_tool():
     assert float(pred.occupancy_prob()[0, 40:46, 5:9].amax(-1).max()) < 0.5  # its old cells
     assert p_changed.shape == (1, 80, 40)
 
+    # Tempered: the same map, evidence scaled by 1 - P(changed), semantics untouched.
+    honest = load_push_predictor(path, temper_occupancy=True)
+    tempered, p_again = honest.predict(b, swept)
+    assert torch.equal(p_again, p_changed) and torch.equal(tempered.lam, pred.lam)
+    assert torch.equal(tempered.occupancy_map(), pred.occupancy_map())
+    keep = (1 - p_changed)[..., None]
+    assert torch.allclose(tempered.alpha - 1, (pred.alpha - 1) * keep, atol=1e-5)
+    moved = p_changed[0] > 0.5
+    assert moved.any()
+    u, u_t = pred.occupancy_uncertainty()[0], tempered.occupancy_uncertainty()[0]
+    assert float(u_t[moved].mean()) > float(u[moved].mean())  # less sure where it may have moved
+    many, _ = honest.predict_pushes(b, [swept, swept])
+    assert torch.allclose(many.alpha[1], tempered.alpha[0], atol=1e-5)
+
 
 def test_cnabu_beats_classical_occupancy_on_a_real_scene(shelf_env):
     u = shelf_env.unwrapped

@@ -174,3 +174,14 @@ def test_episode_config_has_no_checkout_path_and_digests_the_rl_policy(tmp_path)
     # Recorded before the default became None: the shipped file's path in some checkout.
     old = {**rl, "episode": {**rl["episode"], "policy": "/old/checkout/assets/weights/nbv_sac.zip"}}
     assert config_difference(upgrade_recorded(old), rl) is None
+
+
+def test_episodes_recorded_before_the_post_push_setting_ran_with_the_model_occupancy():
+    now = {"budget": 2, "episode": config_json(EpisodeConfig())}
+    old = json.loads(json.dumps(now))
+    del old["episode"]["post_push_occupancy"]
+    as_run = {"budget": 2, "episode": config_json(EpisodeConfig(post_push_occupancy="model"))}
+    assert config_difference(upgrade_recorded(old), as_run) is None
+    tempered = {"budget": 2, "episode": config_json(EpisodeConfig(post_push_occupancy="tempered"))}
+    diff = config_difference(upgrade_recorded(old), tempered)
+    assert diff == "episode.post_push_occupancy: 'model' recorded, 'tempered' now"
