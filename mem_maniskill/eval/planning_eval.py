@@ -32,6 +32,7 @@ from mem_maniskill.eval.suite import (
     EpisodeKey,
     Suite,
     check_folder,
+    folder_suite,
     pending_episodes,
 )
 from mem_maniskill.fileio import config_from_dict, config_json, write_json_atomic, write_text_atomic
@@ -175,7 +176,7 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
     if cfg.ray is not None:
         connect_ray(cfg.ray, cfg.workers)
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "suite.json", suite.to_json())
+    write_json_atomic(out / "suite.json", folder_suite(out, suite).to_json())
     scene_occlusion(out, suite.seeds, suite.episode)
     _run(out, suite, todo, cfg)
     return report(out)

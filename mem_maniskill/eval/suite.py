@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 
@@ -144,6 +144,18 @@ def read_suite(out: Path) -> Suite:
     if not path.is_file():
         raise ValueError(f"{out}: no suite.json; not a results folder of `mem eval-planning`")
     return Suite.from_json(json.loads(path.read_text()))
+
+
+def folder_suite(out: Path, suite: Suite) -> Suite:
+    """The suite that results folder `out` holds once `suite` has run in it: `suite` with
+    the methods and scenes recorded there before added (in their order, then the new ones),
+    so that `mem report` covers every method the folder has gained."""
+    if not (Path(out) / "suite.json").is_file():
+        return suite
+    old = read_suite(out)
+    methods = tuple(dict.fromkeys((*old.methods, *suite.methods)))
+    seeds = list(dict.fromkeys((*old.seeds, *suite.seeds)))
+    return replace(suite, methods=methods, seeds=seeds, trials=max(old.trials, suite.trials))
 
 
 def check_folder(out: Path, suite: Suite) -> None:

@@ -15,6 +15,7 @@ from mem_maniskill.eval.suite import (
     Suite,
     check_folder,
     config_difference,
+    folder_suite,
     pending_episodes,
     upgrade_recorded,
 )
@@ -105,6 +106,21 @@ def test_results_folder_of_another_suite_or_config(tmp_path):
     small = Suite("quick", suite.methods, suite.seeds, 1, 2, EpisodeConfig(camera_width=160))
     with pytest.raises(ValueError, match="episode.camera_width: 320 recorded, 160 now"):
         pending_episodes(tmp_path, small)
+
+
+def test_a_folder_that_gains_methods_records_them_all(tmp_path):
+    """suite.json of a folder that gained a method lists the earlier ones too (the report
+    covers the folder), while a run still runs only the methods it was given."""
+    assert folder_suite(tmp_path, Suite("cli", ("random-view",), [200001])).methods == (
+        "random-view",
+    )
+    first = Suite("cli", ("random-view", "pomdp-cnabu-view"), [200001, 200002], trials=1)
+    (tmp_path / "suite.json").write_text(json.dumps(first.to_json()))
+    later = Suite("cli", ("rl-cnabu-view", "random-view"), [200002, 200003], trials=2)
+    merged = folder_suite(tmp_path, later)
+    assert merged.methods == ("random-view", "pomdp-cnabu-view", "rl-cnabu-view")
+    assert merged.seeds == [200001, 200002, 200003] and merged.trials == 2
+    assert {k.method for k in pending_episodes(tmp_path, later)} == set(later.methods)
 
 
 def test_config_difference_names_the_nested_field():
