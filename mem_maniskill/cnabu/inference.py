@@ -134,12 +134,17 @@ class PushPredictor:
     `temper_occupancy`: scale each column's predicted occupancy evidence by 1 - P(changed).
     The network is most confident exactly where the scene changed (on the push validation
     set its occupancy uncertainty there is 0.6 x that of unchanged cells, while P(changed)
-    finds them: 0.64 vs 0.16); tempered, the post-push map is the same but honest about
-    what the push may have moved, so the next views overwrite it (occupancy ECE 0.054 ->
-    0.044, semantics untouched)."""
+    finds them: 0.64 vs 0.16). Tempered, the post-push map is the same and better calibrated
+    (occupancy ECE 0.054 -> 0.044, semantics untouched), meant to let the next views
+    overwrite what the push may have moved; in the mapping loop it made the selector push
+    more without a better recovery, so it is off by default."""
 
     def __init__(
-        self, model: PushCNABU, grid: GridSpec, device: str = "cpu", temper_occupancy=False
+        self,
+        model: PushCNABU,
+        grid: GridSpec,
+        device: str = "cpu",
+        temper_occupancy: bool = False,
     ):
         self.model = model.to(device).eval()
         self.grid = grid

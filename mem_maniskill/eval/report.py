@@ -289,7 +289,7 @@ def report(out: Path, paper: Path | None = None) -> dict:
     }
     write_json_atomic(out / "results.json", result)
     write_text_atomic(
-        out / "results.md", _markdown(result, table, heavy_table, paper_values(paper))
+        out / "results.md", _markdown(result, table, heavy_table, steps, paper_values(paper))
     )
     write_text_atomic(out / "results.csv", _csv({"all": table, "occlusion_heavy": heavy_table}))
     if episodes:
@@ -381,7 +381,9 @@ def _table(
     return "\n".join(lines) + "\n"
 
 
-def _markdown(result: dict, table, heavy_table, paper: dict[str, PaperRow]) -> str:
+def _markdown(
+    result: dict, table, heavy_table, steps: dict[str, list[AtStep]], paper: dict[str, PaperRow]
+) -> str:
     n = result["episodes"]
     md = [
         f"Suite {result['suite']}: {len(result['seeds'])} scenes x {result['trials']} trials x "
@@ -400,8 +402,8 @@ def _markdown(result: dict, table, heavy_table, paper: dict[str, PaperRow]) -> s
             "median):\n",
             _table(heavy_table, _QUALITY, None),
         ]
-    if result["at_steps"]:
-        md += [_at_steps_markdown(result["at_steps"])]
+    if steps:
+        md += [_at_steps_markdown(steps)]
     if result["paired"]["all"]:
         md += [_paired_markdown(result["paired"])]
     if result["pushing"]:
@@ -409,20 +411,16 @@ def _markdown(result: dict, table, heavy_table, paper: dict[str, PaperRow]) -> s
     return "\n".join(md)
 
 
-def _at_steps_markdown(at: dict) -> str:
-    marks = [r["step"] for r in next(iter(at.values()))]
+def _at_steps_markdown(steps: dict[str, list[AtStep]]) -> str:
+    marks = [r.step for r in next(iter(steps.values()))]
     lines = [
         "Map quality after a number of actions: occ. / sem. mIoU, mean ± std over episodes "
         "(an episode that ended earlier counts with its last map):\n",
         "| Method | " + " | ".join(f"Step {k}" for k in marks) + " |",
         "|---" * (len(marks) + 1) + "|",
     ]
-    for m, rows in at.items():
-        cells = [
-            f"{_fmt(MeanStd(**r['occ_miou']) if r['occ_miou'] else None)} / "
-            f"{_fmt(MeanStd(**r['sem_miou']) if r['sem_miou'] else None)}"
-            for r in rows
-        ]
+    for m, rows in steps.items():
+        cells = [f"{_fmt(r.occ_miou)} / {_fmt(r.sem_miou)}" for r in rows]
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 

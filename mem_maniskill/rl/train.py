@@ -198,7 +198,7 @@ def evaluate_policy_miou(model: SAC, env, seeds: list[int]) -> dict:
     }
 
 
-def last_multiple(step: int, every: int) -> int:
+def _last_multiple(step: int, every: int) -> int:
     """The last multiple of `every` at or before `step`: where a periodic job last fell due."""
     return step - step % every
 
@@ -221,8 +221,8 @@ class _Progress(BaseCallback):
 
     def _on_training_start(self) -> None:
         # On the interval grid, also after a resume: a run resumed at 1500 evaluates at 2000.
-        self.last_eval = last_multiple(self.num_timesteps, self.cfg.eval_every)
-        self.last_ckpt = last_multiple(self.num_timesteps, self.cfg.checkpoint_every)
+        self.last_eval = _last_multiple(self.num_timesteps, self.cfg.eval_every)
+        self.last_ckpt = _last_multiple(self.num_timesteps, self.cfg.checkpoint_every)
         self.bar = tqdm(total=self.total, initial=self.num_timesteps, desc="train-nbv")
 
     def _on_step(self) -> bool:
