@@ -16,7 +16,7 @@ MEM-ShelfNBV-v1:
   ent_coef: auto
   policy_kwargs:
     net_arch: [256, 256]
-    share_features_extractor: true
+    share_features_extractor: false
     features_extractor_kwargs:
       features_dim: 128
   env_kwargs:

@@ -2,7 +2,9 @@
 
 Extractor: three conv layers (16, 32, 64 filters, LeakyReLU, global average pooling) for the
 enriched map, the same for the height-map history, an MLP of 64 for the action history; the
-three are concatenated and projected to 128 features shared by the actor and critic heads.
+three are concatenated and projected to 128 features. The actor and the critics each have
+their own extractor (`share_features_extractor: false`): SB3 trains a shared extractor by the
+actor's loss only, so the critics would have to fit values on features they cannot shape.
 """
 
 from __future__ import annotations
@@ -57,7 +59,7 @@ def untrained_sac(buffer_size: int, seed: int | None = None, **kwargs) -> SAC:
         "MultiInputPolicy",
         Spaces(),
         buffer_size=buffer_size,
-        policy_kwargs=dict(features_extractor_class=NBVExtractor, share_features_extractor=True),
+        policy_kwargs=dict(features_extractor_class=NBVExtractor, share_features_extractor=False),
         seed=seed,
         **kwargs,
     )

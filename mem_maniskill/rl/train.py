@@ -72,6 +72,10 @@ class TrainNBVConfig:
     eval_scenes: int = 3
     """First scenes of the val split used for evaluation."""
     checkpoint_every: int = 1000
+    warm_start: Path | None = None
+    """Another `train-nbv` OUT whose checkpointed replay buffer a fresh run starts from (same
+    budget, reward and observation layout): SAC is off-policy, so transitions collected by an
+    earlier run (e.g. with another network) stay valid training data."""
     seed: int = 0
     threads: int = 1
     """torch threads of the learner (and of each env process)."""
@@ -87,6 +91,10 @@ class TrainNBVConfig:
             raise ValueError(f"reward={self.reward!r}: allowed {', '.join(REWARDS)}")
         if not Path(self.hyperparams).is_file():
             raise FileNotFoundError(f"hyperparams={self.hyperparams}: file not found")
+        if self.warm_start is not None:
+            for name in ("config.json", "checkpoint/replay_buffer.pkl"):
+                if not (Path(self.warm_start) / name).is_file():
+                    raise FileNotFoundError(f"warm_start={self.warm_start}: no {name}")
 
 
 @dataclass
@@ -289,6 +297,26 @@ def _resume(cfg: TrainNBVConfig, fingerprint: str, venv) -> SAC | None:
     return model
 
 
+def _warm_start(model: SAC, run: Path, hp: Hyperparams) -> None:
+    """Fill a fresh model's replay buffer with another run's transitions of the same env."""
+    theirs = json.loads((run / "config.json").read_text())["hyperparams"]
+    for key in ("budget", "reward"):
+        if theirs[key] != getattr(hp, key):
+            raise ValueError(
+                f"warm_start={run}: its {key} is {theirs[key]!r}, this run's {getattr(hp, key)!r}"
+            )
+    space = model.observation_space
+    model.load_replay_buffer(run / "checkpoint" / "replay_buffer.pkl")
+    buffer = model.replay_buffer
+    if buffer.observation_space != space or buffer.buffer_size != model.buffer_size:
+        raise ValueError(
+            f"warm_start={run}: replay buffer of {buffer.observation_space} x "
+            f"{buffer.buffer_size}, this run has {space} x {model.buffer_size}"
+        )
+    n = buffer.buffer_size if buffer.full else buffer.pos
+    print(f"warm start: {n} transitions from {run}", flush=True)
+
+
 def train(cfg: TrainNBVConfig) -> dict:
     """Train (or resume) SAC; returns the evaluation curve and where things went."""
     cfg.validate()
@@ -324,6 +352,8 @@ def train(cfg: TrainNBVConfig) -> dict:
                 verbose=0,
                 **hp.sac,
             )
+            if cfg.warm_start is not None:
+                _warm_start(model, Path(cfg.warm_start), hp)
         size = replay_buffer_bytes(venv.observation_space, model.buffer_size)
         print(
             f"replay buffer: {model.buffer_size} transitions x {size / model.buffer_size / 1e3:.1f}"
