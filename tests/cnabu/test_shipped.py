@@ -17,8 +17,8 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.mapping.push_prior import rigid_push
+from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.mapping.swept import SweptVolume
 
 
