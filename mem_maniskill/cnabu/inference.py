@@ -137,14 +137,7 @@ class PushPredictor:
     finds them: 0.64 vs 0.16). Tempered, the post-push map is the same and better calibrated
     (occupancy ECE 0.054 -> 0.044, semantics untouched), meant to let the next views
     overwrite what the push may have moved; in the mapping loop it made the selector push
-    more without a better recovery, so it is off by default.
-
-    `change_gate`: columns with P(changed) <= gate keep the pre-push belief as the push moves
-    it rigidly (the rigid prediction; the input belief for a model without the rigid base)
-    instead of the network's output. The network was trained on beliefs after 6 views and
-    rewrites the whole map towards what it saw there; later in an episode the pre-push
-    belief is better than that away from the push. 0 (never: P(changed) > 0) keeps the
-    network's output everywhere."""
+    more without a better recovery, so it is off by default."""
 
     def __init__(
         self,
@@ -152,23 +145,13 @@ class PushPredictor:
         grid: GridSpec,
         device: str = "cpu",
         temper_occupancy: bool = False,
-        change_gate: float = 0.0,
     ):
-        if not 0.0 <= change_gate < 1.0:
-            raise ValueError(f"change_gate={change_gate}: must be in [0, 1)")
         self.model = model.to(device).eval()
         self.grid = grid
         self.device = device
         self.temper_occupancy = temper_occupancy
-        self.change_gate = change_gate
 
-    def _honest(
-        self, belief: Belief, p_changed: torch.Tensor, unchanged: Belief
-    ) -> tuple[Belief, torch.Tensor]:
-        """The network's post-push belief with the options applied; `unchanged`: what a
-        column the push did not change holds (the rigid prediction or the input belief)."""
-        if self.change_gate > 0:
-            belief = belief.where_columns(p_changed > self.change_gate, unchanged)
+    def _honest(self, belief: Belief, p_changed: torch.Tensor) -> tuple[Belief, torch.Tensor]:
         if self.temper_occupancy:
             belief = belief.with_occupancy_evidence_scaled(1 - p_changed)
         return belief, p_changed
@@ -180,7 +163,7 @@ class PushPredictor:
         b = belief.to(self.device)
         rigid = rigid_push(b, swept, self.grid) if self.model.cfg.base == "rigid" else None
         maps = maps[None].expand(b.alpha.shape[0], -1, -1, -1).to(self.device)
-        return self._honest(*self.model(b, maps, rigid), rigid if rigid is not None else b)
+        return self._honest(*self.model(b, maps, rigid))
 
     @torch.no_grad()
     def predict_pushes(
@@ -198,15 +181,12 @@ class PushPredictor:
         rigid = None
         if self.model.cfg.base == "rigid":
             rigid = Belief.cat([rigid_push(b, s, self.grid) for s in swept])
-        return self._honest(*self.model(many, maps, rigid), rigid if rigid is not None else many)
+        return self._honest(*self.model(many, maps, rigid))
 
 
 def load_push_predictor(
-    path: str | os.PathLike | None = None,
-    device: str = "cpu",
-    temper_occupancy: bool = False,
-    change_gate: float = 0.0,
+    path: str | os.PathLike | None = None, device: str = "cpu", temper_occupancy: bool = False
 ) -> PushPredictor:
     """The manipulation CNABU from `path` (default: the shipped weights)."""
     model, grid = _load(path, "push", PushCNABU)
-    return PushPredictor(model, grid, device, temper_occupancy, change_gate)
+    return PushPredictor(model, grid, device, temper_occupancy)

@@ -71,15 +71,6 @@ class Belief:
         k = keep.clamp(0, 1)[..., None]
         return Belief(1 + (self.alpha - 1) * k, 1 + (self.beta - 1) * k, self.lam)
 
-    def where_columns(self, mask: torch.Tensor, other: Belief) -> Belief:
-        """This belief in the columns where `mask` [B, X, Y] is true, `other`'s elsewhere."""
-        m = mask.to(torch.bool)
-        return Belief(
-            torch.where(m[..., None], self.alpha, other.alpha),
-            torch.where(m[..., None], self.beta, other.beta),
-            torch.where(m[:, None], self.lam, other.lam),
-        )
-
     def occupancy_prob(self) -> torch.Tensor:
         """Expected occupancy E[Beta] per voxel, [B, X, Y, Z]."""
         return self.alpha / (self.alpha + self.beta)

@@ -112,10 +112,6 @@ class EpisodeConfig:
     """The post-push belief's occupancy: the push CNABU's as predicted, or "tempered": its
     evidence scaled by 1 - P(changed) per column (`PushPredictor.temper_occupancy`), so that
     the views after a push can overwrite what the push may have moved."""
-    push_change_gate: float = 0.0
-    """Columns whose P(changed) by the push CNABU is at most this keep the pre-push belief
-    (moved rigidly by the push) in the post-push belief (`PushPredictor.change_gate`); 0:
-    the network's output everywhere."""
     policy: Path | None = None
     """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
     assets/weights/nbv_sac.zip)."""
@@ -151,8 +147,6 @@ class EpisodeConfig:
             raise ValueError(f"certain_threshold={self.certain_threshold}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
-        if not 0.0 <= self.push_change_gate < 1.0:
-            raise ValueError(f"push_change_gate={self.push_change_gate}: allowed [0, 1)")
         if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
             raise ValueError(
                 f"camera_width/camera_height={self.camera_width}x{self.camera_height}: "
@@ -238,10 +232,7 @@ class _Episode:
         self.sampler: PushSampler | None = None
         if method.pushes != "none":
             predictor = load_push_predictor(
-                cfg.push_weights,
-                cfg.device,
-                cfg.post_push_occupancy == "tempered",
-                cfg.push_change_gate,
+                cfg.push_weights, cfg.device, cfg.post_push_occupancy == "tempered"
             )
             if predictor.grid.shape != self.grid.shape:
                 raise ValueError(

@@ -17,7 +17,6 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import fuse
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.observation import Observation
 from mem_maniskill.mapping.swept import SweptVolume
 
@@ -67,21 +66,6 @@ def test_rigid_base_push_weights_carry_a_box_with_the_tool():
     assert float(u_t[moved].mean()) > float(u[moved].mean())  # less sure where it may have moved
     many, _ = honest.predict_pushes(b, [swept, swept])
     assert torch.allclose(many.alpha[1], tempered.alpha[0], atol=1e-5)
-
-    # Gated: columns it deems unchanged keep the rigid prediction, the rest is the network's.
-    gated_predictor = load_push_predictor(path, change_gate=0.5)
-    gated, _ = gated_predictor.predict(b, swept)
-    rigid = rigid_push(b, swept, push.grid)
-    keep = ~moved
-    assert keep.any()
-    assert torch.equal(gated.alpha[0][keep], rigid.alpha[0][keep])
-    assert torch.equal(gated.lam[0][:, keep], rigid.lam[0][:, keep])
-    assert torch.equal(gated.alpha[0][moved], pred.alpha[0][moved])
-    assert torch.equal(gated.semantic_map()[0][moved], pred.semantic_map()[0][moved])
-    many, _ = gated_predictor.predict_pushes(b, [swept, swept])
-    assert torch.allclose(many.alpha[1], gated.alpha[0], atol=1e-5)
-    with pytest.raises(ValueError, match="change_gate=1.0"):
-        load_push_predictor(path, change_gate=1.0)
 
 
 def test_cnabu_beats_classical_occupancy_on_a_real_scene(shelf_env):
