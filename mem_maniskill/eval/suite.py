@@ -185,7 +185,7 @@ def _moved_to_push_config() -> dict[tuple[str, str], object]:
     }
 
 
-ADDED_EPISODE_FIELDS = {"post_push_occupancy": "model"}
+ADDED_EPISODE_FIELDS = {"post_push_occupancy": "model", "post_push_forget": None}
 """Episode fields added after results were recorded, with the value that matches how those
 episodes ran."""
 

@@ -71,6 +71,17 @@ class Belief:
         k = keep.clamp(0, 1)[..., None]
         return Belief(1 + (self.alpha - 1) * k, 1 + (self.beta - 1) * k, self.lam)
 
+    def with_columns_forgotten(self, mask: torch.Tensor) -> Belief:
+        """The belief with the columns where `mask` [B, X, Y] is true back at the uniform
+        prior (no occupancy or semantic evidence), the others kept."""
+        m = mask.to(device=self.alpha.device, dtype=torch.bool)
+        one = torch.ones((), dtype=self.alpha.dtype, device=self.alpha.device)
+        return Belief(
+            torch.where(m[..., None], one, self.alpha),
+            torch.where(m[..., None], one, self.beta),
+            torch.where(m[:, None], one.to(self.lam.dtype), self.lam),
+        )
+
     def occupancy_prob(self) -> torch.Tensor:
         """Expected occupancy E[Beta] per voxel, [B, X, Y, Z]."""
         return self.alpha / (self.alpha + self.beta)

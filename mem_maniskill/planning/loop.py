@@ -112,6 +112,11 @@ class EpisodeConfig:
     """The post-push belief's occupancy: the push CNABU's as predicted, or "tempered": its
     evidence scaled by 1 - P(changed) per column (`PushPredictor.temper_occupancy`), so that
     the views after a push can overwrite what the push may have moved."""
+    post_push_forget: float | None = None
+    """After an executed push, the map's columns whose P(changed) (push CNABU) exceeds this
+    return to the uniform prior, so that the next views write them fresh instead of arguing
+    with the pre-push evidence; push candidates are still scored on the network's
+    prediction. None: the prediction becomes the map as it is."""
     policy: Path | None = None
     """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
     assets/weights/nbv_sac.zip)."""
@@ -147,6 +152,8 @@ class EpisodeConfig:
             raise ValueError(f"certain_threshold={self.certain_threshold}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
+        if self.post_push_forget is not None and not 0.0 < self.post_push_forget < 1.0:
+            raise ValueError(f"post_push_forget={self.post_push_forget}: allowed (0, 1) or None")
         if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
             raise ValueError(
                 f"camera_width/camera_height={self.camera_width}x{self.camera_height}: "
@@ -319,6 +326,10 @@ class _Episode:
             p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
         )[0]
         self.belief = option.belief
+        if self.cfg.post_push_forget is not None:
+            self.belief = option.belief.with_columns_forgotten(
+                option.p_changed > self.cfg.post_push_forget
+            )
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved

@@ -67,6 +67,8 @@ class PushOption:
     vig_push: float
     best_view: int
     """Fixed-set index of the best view on the predicted belief (-1: the policy's view)."""
+    p_changed: torch.Tensor
+    """[1, X, Y] the push CNABU's probability that the push changes each column."""
 
 
 def _element(belief: Belief, i: int) -> Belief:
@@ -124,16 +126,17 @@ class ActionSelector:
             return self.view_gain(belief, *self.view_policy(belief))
         return float(self.fixed_view_gains(_element(belief, 0)).max())
 
-    def predict(self, belief: Belief, pushes: list[Push]) -> Belief:
-        """Predicted post-push beliefs [P] of the candidates (manipulation CNABU): one
-        forward pass (batched), or one per candidate (reference)."""
+    def predict(self, belief: Belief, pushes: list[Push]) -> tuple[Belief, torch.Tensor]:
+        """Predicted post-push beliefs [P] of the candidates and P(changed) [P, X, Y]
+        (manipulation CNABU): one forward pass (batched), or one per candidate (reference)."""
         swept = []
         for push in pushes:
             yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
             swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
         if self.cfg.batched:
-            return self.predictor.predict_pushes(_element(belief, 0), swept)[0]
-        return Belief.cat([self.predictor.predict(_element(belief, 0), s)[0] for s in swept])
+            return self.predictor.predict_pushes(_element(belief, 0), swept)
+        each = [self.predictor.predict(_element(belief, 0), s) for s in swept]
+        return Belief.cat([b for b, _ in each]), torch.cat([p for _, p in each])
 
     def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
         """Predicted belief and VIG_push of each push candidate."""
@@ -141,17 +144,17 @@ class ActionSelector:
             return []
         if self.predictor is None:
             raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
-        predicted = self.predict(belief, pushes)
+        predicted, p_changed = self.predict(belief, pushes)
         beliefs = [_element(predicted, i) for i in range(len(pushes))]
+        changed = [p_changed[i : i + 1] for i in range(len(pushes))]
         if self.view_policy is not None:
             gains = [self.view_gain(b, *self.view_policy(b)) for b in beliefs]
-            return [PushOption(p, b, g, -1) for p, b, g in zip(pushes, beliefs, gains)]
-        gains = self.fixed_view_gains(predicted).cpu()
-        best = gains.argmax(dim=1).tolist()
-        return [
-            PushOption(p, b, float(gains[i, best[i]]), best[i])
-            for i, (p, b) in enumerate(zip(pushes, beliefs))
-        ]
+            best = [-1] * len(pushes)
+        else:
+            by_view = self.fixed_view_gains(predicted).cpu()
+            best = by_view.argmax(dim=1).tolist()
+            gains = [float(by_view[i, v]) for i, v in enumerate(best)]
+        return [PushOption(*o) for o in zip(pushes, beliefs, gains, best, changed)]
 
     def choose(self, vig_nbv: float, options: list[PushOption]) -> PushOption | None:
         """The push to execute, or None for the view (VIG_nbv * Delta_view > every VIG_push)."""

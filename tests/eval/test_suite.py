@@ -192,12 +192,15 @@ def test_episode_config_has_no_checkout_path_and_digests_the_rl_policy(tmp_path)
     assert config_difference(upgrade_recorded(old), rl) is None
 
 
-def test_episodes_recorded_before_the_post_push_setting_ran_with_the_model_occupancy():
+def test_episodes_recorded_before_the_post_push_settings_ran_with_the_model_prediction():
     now = {"budget": 2, "episode": config_json(EpisodeConfig())}
     old = json.loads(json.dumps(now))
-    del old["episode"]["post_push_occupancy"]
+    del old["episode"]["post_push_occupancy"], old["episode"]["post_push_forget"]
     as_run = {"budget": 2, "episode": config_json(EpisodeConfig(post_push_occupancy="model"))}
     assert config_difference(upgrade_recorded(old), as_run) is None
     tempered = {"budget": 2, "episode": config_json(EpisodeConfig(post_push_occupancy="tempered"))}
     diff = config_difference(upgrade_recorded(old), tempered)
     assert diff == "episode.post_push_occupancy: 'model' recorded, 'tempered' now"
+    forget = {"budget": 2, "episode": config_json(EpisodeConfig(post_push_forget=0.5))}
+    diff = config_difference(upgrade_recorded(old), forget)
+    assert diff == "episode.post_push_forget: None recorded, 0.5 now"

@@ -91,6 +91,23 @@ def test_belief_statistics_and_npz_round_trip(tmp_path):
         Belief.load_npz(tmp_path / "bad.npz")
 
 
+def test_forgotten_columns_return_to_the_prior_and_the_rest_is_kept():
+    grid = GridSpec.preset("coarse", (0, 0, 0))
+    b = Belief.prior(grid, 15)
+    b.alpha[:] = 9.0
+    b.lam[:, 4] = 86.0
+    mask = torch.zeros(1, *grid.shape[:2], dtype=torch.bool)
+    mask[0, 10:20, 5:8] = True
+    f = b.with_columns_forgotten(mask)
+    assert torch.equal(f.alpha[0, 10:20, 5:8], torch.ones(10, 3, grid.shape[2]))
+    assert torch.equal(f.lam[0, :, 10:20, 5:8], torch.ones(15, 10, 3))
+    assert float(f.semantic_uncertainty()[0, 12, 6]) == pytest.approx(1.0)
+    keep = ~mask[0]
+    assert torch.equal(f.alpha[0][keep], b.alpha[0][keep])
+    assert torch.equal(f.lam[0][:, keep], b.lam[0][:, keep])
+    assert float(b.alpha[0, 12, 6, 0]) == 9.0  # a new belief, the old one untouched
+
+
 def test_ground_truth_file(tmp_path):
     prims = _prims([BOX], [(0.0, 0.9, 0.05)], [(0.1, 0.1, 0.1)], [0.0], [2])
     gt = ground_truth(prims, GRID)

@@ -78,6 +78,15 @@ def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
     )
     assert log.summary["displacement_m"] > 0.01  # the pushed object moved
 
+    # Forgetting the changed columns: the same decisions up to the push, a less certain map
+    # after it (the columns the push CNABU expects to change are back at the prior).
+    forget = replace(cfg, post_push_forget=0.5)
+    again = scored_episode(SEED, "pomdp-cnabu-informed", budget=3, config=forget, env=shelf_env)
+    k = kinds.index("push")
+    assert [s.kind for s in again.steps[: k + 1]] == kinds[: k + 1]
+    assert again.steps[k].push == log.steps[k].push
+    assert again.steps[k].certainty < log.steps[k].certainty - 1e-3
+
 
 def test_two_step_value_adds_the_best_second_view():
     shelf = ShelfGeometry()
@@ -118,6 +127,8 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(certain_threshold=0).validate()
     with pytest.raises(ValueError, match="random_push.max_tries=0"):
         EpisodeConfig(random_push=RandomPushConfig(max_tries=0)).validate()
+    with pytest.raises(ValueError, match="post_push_forget=1.0"):
+        EpisodeConfig(post_push_forget=1.0).validate()
 
 
 def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():
@@ -129,7 +140,9 @@ def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():
     grid = GridSpec.preset("coarse", shelf.interior_min)
     sel = ActionSelector(shelf, grid, None, PushConfig())
     b = Belief.prior(grid, 15)
-    opts = [PushOption(Push((0.0, 0.7), (0.0, 1.0), 0.1), b, g, 0) for g in (150.0, 250.0)]
+    none = torch.zeros(1, *grid.shape[:2])
+    push = Push((0.0, 0.7), (0.0, 1.0), 0.1)
+    opts = [PushOption(push, b, g, 0, none) for g in (150.0, 250.0)]
     assert sel.choose(100.0, []) is None
     assert sel.choose(100.0, opts[:1]) is None  # 100 * 2 > 150: the view
     assert sel.choose(100.0, opts) is opts[1]  # 250 > 200: the best push

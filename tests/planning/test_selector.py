@@ -58,6 +58,8 @@ def test_batched_selection_matches_the_per_candidate_reference(mapped):
         assert torch.allclose(a.belief.lam, b.belief.lam, rtol=1e-5, atol=1e-5)
         assert a.vig_push == pytest.approx(b.vig_push, rel=1e-5)
         assert a.best_view == b.best_view
+        assert a.p_changed.shape == (1, *grid.shape[:2])
+        assert torch.allclose(a.p_changed, b.p_changed, atol=1e-5)
     gains = [o.vig_push for o in new]
     assert max(gains) > 0 and len(set(gains)) == len(gains)  # distinct predictions
     vig_nbv = batched.best_view_gain(belief)
