@@ -13,7 +13,11 @@ MEM-ShelfNBV-v1:
   tau: 0.005
   train_freq: 1
   gradient_steps: 1
-  ent_coef: auto
+  # Entropy coefficient auto-tuned from 0.01 (SB3's "auto" starts at 1.0). Rewards here are
+  # ~0.1-1 a step; from 1.0 the entropy bonus outweighed them for thousands of steps (alpha
+  # still 0.64 after 1,500 updates), the actor stayed near-uniform and its deterministic
+  # action sat at the box centre, repeating one view.
+  ent_coef: auto_0.01
   policy_kwargs:
     net_arch: [256, 256]
     share_features_extractor: false
