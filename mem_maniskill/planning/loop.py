@@ -325,11 +325,10 @@ class _Episode:
         res = self.u.execute_push(
             p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
         )[0]
+        forget = self.cfg.post_push_forget
         self.belief = option.belief
-        if self.cfg.post_push_forget is not None:
-            self.belief = option.belief.with_columns_forgotten(
-                option.p_changed > self.cfg.post_push_forget
-            )
+        if forget is not None:
+            self.belief = option.belief.with_columns_forgotten(option.p_changed > forget)
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved

@@ -297,14 +297,19 @@ def _resume(cfg: TrainNBVConfig, fingerprint: str, venv) -> SAC | None:
     return model
 
 
-def _warm_start(model: SAC, run: Path, hp: Hyperparams) -> None:
-    """Fill a fresh model's replay buffer with another run's transitions of the same env."""
+def check_warm_start(run: Path, hp: Hyperparams) -> None:
+    """Refuse, before any env starts, a warm-start run made with another budget or reward."""
     theirs = json.loads((run / "config.json").read_text())["hyperparams"]
     for key in ("budget", "reward"):
         if theirs[key] != getattr(hp, key):
             raise ValueError(
                 f"warm_start={run}: its {key} is {theirs[key]!r}, this run's {getattr(hp, key)!r}"
             )
+
+
+def warm_start(model: SAC, run: Path) -> int:
+    """Fill a fresh model's replay buffer with another run's transitions of the same env;
+    returns how many there are. A buffer of another observation layout or size raises."""
     space = model.observation_space
     model.load_replay_buffer(run / "checkpoint" / "replay_buffer.pkl")
     buffer = model.replay_buffer
@@ -313,14 +318,15 @@ def _warm_start(model: SAC, run: Path, hp: Hyperparams) -> None:
             f"warm_start={run}: replay buffer of {buffer.observation_space} x "
             f"{buffer.buffer_size}, this run has {space} x {model.buffer_size}"
         )
-    n = buffer.buffer_size if buffer.full else buffer.pos
-    print(f"warm start: {n} transitions from {run}", flush=True)
+    return buffer.buffer_size if buffer.full else buffer.pos
 
 
 def train(cfg: TrainNBVConfig) -> dict:
     """Train (or resume) SAC; returns the evaluation curve and where things went."""
     cfg.validate()
     hp = load_hyperparams(cfg)
+    if cfg.warm_start is not None:
+        check_warm_start(Path(cfg.warm_start), hp)
     torch.set_num_threads(cfg.threads)
     cfg.out.mkdir(parents=True, exist_ok=True)
     fingerprint = _fingerprint(hp)
@@ -353,7 +359,8 @@ def train(cfg: TrainNBVConfig) -> dict:
                 **hp.sac,
             )
             if cfg.warm_start is not None:
-                _warm_start(model, Path(cfg.warm_start), hp)
+                n = warm_start(model, Path(cfg.warm_start))
+                print(f"warm start: {n} transitions from {cfg.warm_start}", flush=True)
         size = replay_buffer_bytes(venv.observation_space, model.buffer_size)
         print(
             f"replay buffer: {model.buffer_size} transitions x {size / model.buffer_size / 1e3:.1f}"
