@@ -76,6 +76,10 @@ class TrainNBVConfig:
     """Another `train-nbv` OUT whose checkpointed replay buffer a fresh run starts from (same
     budget, reward and observation layout): SAC is off-policy, so transitions collected by an
     earlier run (e.g. with another network) stay valid training data."""
+    init: Path | None = None
+    """A saved policy (e.g. assets/weights/nbv_sac.zip or a run's best_model.zip) whose
+    networks, optimizer states and entropy coefficient a fresh run starts from: fine-tuning,
+    e.g. on longer episodes. The replay buffer starts empty (or from `warm_start`)."""
     seed: int = 0
     threads: int = 1
     """torch threads of the learner (and of each env process)."""
@@ -95,6 +99,8 @@ class TrainNBVConfig:
             for name in ("config.json", "checkpoint/replay_buffer.pkl"):
                 if not (Path(self.warm_start) / name).is_file():
                     raise FileNotFoundError(f"warm_start={self.warm_start}: no {name}")
+        if self.init is not None and not Path(self.init).is_file():
+            raise FileNotFoundError(f"init={self.init}: file not found")
 
 
 @dataclass
@@ -321,6 +327,20 @@ def warm_start(model: SAC, run: Path) -> int:
     return buffer.buffer_size if buffer.full else buffer.pos
 
 
+def init_from(model: SAC, path: Path) -> None:
+    """Give a fresh model the networks, optimizer states and entropy coefficient of a saved
+    one; a policy of another observation layout or architecture raises ValueError."""
+    saved = load_sac(path, expected=model.observation_space)
+    if (saved.ent_coef_optimizer is None) != (model.ent_coef_optimizer is None):
+        raise ValueError(f"init={path}: entropy coefficient fixed in one run, tuned in the other")
+    try:
+        model.set_parameters(saved.get_parameters(), exact_match=True, device=model.device)
+    except (RuntimeError, ValueError) as e:
+        raise ValueError(f"init={path}: networks differ from this run's ({e})") from e
+    if model.ent_coef_optimizer is not None:
+        model.log_ent_coef.data.copy_(saved.log_ent_coef.data)
+
+
 def train(cfg: TrainNBVConfig) -> dict:
     """Train (or resume) SAC; returns the evaluation curve and where things went."""
     cfg.validate()
@@ -358,6 +378,9 @@ def train(cfg: TrainNBVConfig) -> dict:
                 verbose=0,
                 **hp.sac,
             )
+            if cfg.init is not None:
+                init_from(model, Path(cfg.init))
+                print(f"init: networks and entropy coefficient of {cfg.init}", flush=True)
             if cfg.warm_start is not None:
                 n = warm_start(model, Path(cfg.warm_start))
                 print(f"warm start: {n} transitions from {cfg.warm_start}", flush=True)

@@ -5,9 +5,16 @@ import json
 
 import numpy as np
 import pytest
+import torch
 
 from mem_maniskill.rl.policy import untrained_sac
-from mem_maniskill.rl.train import Hyperparams, TrainNBVConfig, check_warm_start, warm_start
+from mem_maniskill.rl.train import (
+    Hyperparams,
+    TrainNBVConfig,
+    check_warm_start,
+    init_from,
+    warm_start,
+)
 
 
 def _hp(budget: int = 20, reward: str = "uncertainty") -> Hyperparams:
@@ -52,3 +59,32 @@ def test_another_budget_reward_or_buffer_is_refused(tmp_path):
         warm_start(untrained_sac(80, seed=1), tmp_path)
     with pytest.raises(FileNotFoundError, match="warm_start=.*: no config.json"):
         TrainNBVConfig(warm_start=tmp_path / "elsewhere").validate()
+
+
+def test_init_gives_a_fresh_model_the_saved_networks_and_entropy(tmp_path):
+    saved = untrained_sac(50, seed=0)
+    with torch.no_grad():
+        saved.log_ent_coef.fill_(-3.0)
+        for p in saved.actor.parameters():
+            p.add_(0.01)
+    saved.save(tmp_path / "policy.zip")
+    fresh = untrained_sac(50, seed=1)
+    obs = {k: torch.as_tensor(v.sample()[None]) for k, v in fresh.observation_space.items()}
+    obs = {k: v.float() / 255 if v.dtype == torch.uint8 else v for k, v in obs.items()}
+    before = fresh.actor(obs, deterministic=True)
+    init_from(fresh, tmp_path / "policy.zip")
+    after, want = fresh.actor(obs, deterministic=True), saved.actor(obs, deterministic=True)
+    assert not torch.allclose(before, want)
+    assert torch.allclose(after, want)
+    assert float(fresh.log_ent_coef) == pytest.approx(-3.0)
+    for a, b in zip(fresh.critic_target.parameters(), saved.critic_target.parameters()):
+        assert torch.equal(a, b)
+    assert fresh.replay_buffer.size() == 0
+
+
+def test_init_of_another_kind_is_refused(tmp_path):
+    untrained_sac(50, seed=0).save(tmp_path / "policy.zip")
+    with pytest.raises(ValueError, match="init=.*entropy coefficient fixed"):
+        init_from(untrained_sac(50, seed=1, ent_coef=0.1), tmp_path / "policy.zip")
+    with pytest.raises(FileNotFoundError, match="init=.*: file not found"):
+        TrainNBVConfig(init=tmp_path / "elsewhere.zip").validate()
