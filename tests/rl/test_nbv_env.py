@@ -134,10 +134,12 @@ def test_train_config_refuses_zero_envs():
         TrainNBVConfig(num_envs=0).validate()
 
 
-def test_shipped_policy_loads_and_acts_deterministically():
-    from mem_maniskill.planning.loop import DEFAULT_POLICY
+@pytest.mark.parametrize("which", ["uncertainty", "privileged"])
+def test_shipped_policy_loads_and_acts_deterministically(which):
+    from mem_maniskill.planning.loop import DEFAULT_POLICY, DEFAULT_PRIVILEGED_POLICY
 
-    policy = NBVPolicy(load_sac(DEFAULT_POLICY, expected=observation_space((80, 40), 4)))
+    path = DEFAULT_POLICY if which == "uncertainty" else DEFAULT_PRIVILEGED_POLICY
+    policy = NBVPolicy(load_sac(path, expected=observation_space((80, 40), 4)))
     obs = observation_space((80, 40), 4).sample()
     batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
     a1, a2 = policy.act(batch), policy.act(batch)
