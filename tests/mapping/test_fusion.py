@@ -116,9 +116,14 @@ def test_semantics_see_box_from_above_and_board_as_background():
     ev = fuse(_obs(*VIEWS[0]), GRID)
     gt = _gt()
     sem = ev.semantic[0]
-    seen_box = sem == 3
+    seen_box, box = sem == 3, gt.semantics == 3
     assert seen_box.sum() > 10
-    assert (gt.semantics[seen_box] == 3).float().mean() > 0.9
+    # Every box label lies in a box cell or its one-cell rim: the box's faces sit on cell
+    # boundaries, where a surface point falls on either side by float rounding (which
+    # differs between torch releases).
+    rim = torch.nn.functional.max_pool2d(box.float()[None, None], 3, 1, 1)[0, 0] > 0
+    assert bool(rim[seen_box].all())
+    assert seen_box[box].float().mean() > 0.4  # the top, seen at a grazing angle
     assert (sem == 0).sum() > 100  # board cells in front of the box
 
 
