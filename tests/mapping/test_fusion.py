@@ -121,7 +121,7 @@ def test_semantics_see_box_from_above_and_board_as_background():
     # Every box label lies in a box cell or its one-cell rim: the box's faces sit on cell
     # boundaries, where a surface point falls on either side by float rounding (which
     # differs between torch releases).
-    rim = torch.nn.functional.max_pool2d(box.float()[None, None], 3, 1, 1)[0, 0] > 0
+    rim = _dilate(box[..., None])[..., 0]
     assert bool(rim[seen_box].all())
     assert seen_box[box].float().mean() > 0.4  # the top, seen at a grazing angle
     assert (sem == 0).sum() > 100  # board cells in front of the box

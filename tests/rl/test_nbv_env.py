@@ -134,11 +134,11 @@ def test_train_config_refuses_zero_envs():
         TrainNBVConfig(num_envs=0).validate()
 
 
-@pytest.mark.parametrize("which", ["uncertainty", "privileged"])
-def test_shipped_policy_loads_and_acts_deterministically(which):
-    from mem_maniskill.planning.loop import DEFAULT_POLICY, DEFAULT_PRIVILEGED_POLICY
+@pytest.mark.parametrize("privileged", [False, True])
+def test_shipped_policy_loads_and_acts_deterministically(privileged):
+    from mem_maniskill.planning.loop import EpisodeConfig
 
-    path = DEFAULT_POLICY if which == "uncertainty" else DEFAULT_PRIVILEGED_POLICY
+    path = EpisodeConfig().policy_path(privileged)
     policy = NBVPolicy(load_sac(path, expected=observation_space((80, 40), 4)))
     obs = observation_space((80, 40), 4).sample()
     batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from mem_maniskill.rl.policy import untrained_sac
+from mem_maniskill.rl.policy import NBVPolicy, untrained_sac
 from mem_maniskill.rl.train import (
     Hyperparams,
     TrainNBVConfig,
@@ -70,10 +70,9 @@ def test_init_gives_a_fresh_model_the_saved_networks_and_entropy(tmp_path):
     saved.save(tmp_path / "policy.zip")
     fresh = untrained_sac(50, seed=1)
     obs = {k: torch.as_tensor(v.sample()[None]) for k, v in fresh.observation_space.items()}
-    obs = {k: v.float() / 255 if v.dtype == torch.uint8 else v for k, v in obs.items()}
-    before = fresh.actor(obs, deterministic=True)
+    before = NBVPolicy(fresh).act(obs)
     init_from(fresh, tmp_path / "policy.zip")
-    after, want = fresh.actor(obs, deterministic=True), saved.actor(obs, deterministic=True)
+    after, want = NBVPolicy(fresh).act(obs), NBVPolicy(saved).act(obs)
     assert not torch.allclose(before, want)
     assert torch.allclose(after, want)
     assert float(fresh.log_ent_coef) == pytest.approx(-3.0)
