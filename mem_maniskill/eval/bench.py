@@ -359,7 +359,10 @@ def bench_nbv_env(cfg) -> dict:
 
 def bench_policy(path, calls: int = 50) -> dict:
     """Milliseconds of one view selection by a trained policy: the observation of a belief
-    (enriched map, history) and the actor's deterministic action, as RL-CNABU-View does."""
+    (enriched map, history) and the actor's deterministic action, as RL-CNABU-View does;
+    and the same when that view repeats an executed one (the policy's draws are checked,
+    `RepeatAvoidance.policy_samples`)."""
+    from mem_maniskill.planning.proposers import ViewCandidate
     from mem_maniskill.planning.rl_views import RLViews
 
     shelf = ShelfTaskConfig.default().shelf
@@ -367,15 +370,24 @@ def bench_policy(path, calls: int = 50) -> dict:
     views = RLViews(shelf, grid, path)
     belief = Belief.prior(grid, NUM_CLASSES)
     belief.alpha[..., :5] += 3  # not the prior: a map with some evidence
-    views.view_for(belief)  # warm-up
-    times = []
-    for _ in range(calls):
-        t = time.perf_counter()
-        views.view_for(belief)
-        times.append(time.perf_counter() - t)
+
+    def timed() -> list[float]:
+        views.view_for(belief)  # warm-up
+        times = []
+        for _ in range(calls):
+            t = time.perf_counter()
+            views.view_for(belief)
+            times.append(time.perf_counter() - t)
+        return times
+
+    times = timed()
+    views.executed.append(ViewCandidate(*views.view_for(belief)))  # its view is now a repeat
+    again = timed()
     return {
         "path": str(path),
         "view_selection_ms_mean": round(float(np.mean(times)) * 1000, 2),
         "view_selection_ms_median": round(float(np.median(times)) * 1000, 2),
+        "repeat_view_selection_ms_mean": round(float(np.mean(again)) * 1000, 2),
+        "policy_samples": views.repeats.policy_samples,
         "threads": torch.get_num_threads(),
     }

@@ -33,11 +33,16 @@ from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
-from mem_maniskill.planning.proposers import POMDPViews, RandomViews, ViewCandidate
+from mem_maniskill.planning.proposers import (
+    POMDPViews,
+    RandomViews,
+    RepeatAvoidance,
+    ViewCandidate,
+)
 from mem_maniskill.planning.pushes import Push, PushSampler, RandomPushConfig, RandomPushSampler
 from mem_maniskill.planning.records import METRIC_KEYS, PushEvents, StepRecord
 from mem_maniskill.planning.selector import ActionSelector, PushOption, SelectorConfig
-from mem_maniskill.planning.vig import VIGConfig
+from mem_maniskill.planning.vig import VOXEL_WEIGHTS, VIGConfig, VoxelWeight
 
 DEFAULT_POLICY = WEIGHTS_DIR / "nbv_sac.zip"
 DEFAULT_PRIVILEGED_POLICY = WEIGHTS_DIR / "nbv_sac_privileged.zip"
@@ -123,10 +128,17 @@ class EpisodeConfig:
     privileged_policy: Path | None = None
     """NBV policy of RL-CNABU-View-Privileged (SAC, privileged reward; default: the shipped
     assets/weights/nbv_sac_privileged.zip)."""
+    repeats: RepeatAvoidance = field(default_factory=RepeatAvoidance)
+    """Avoiding near-repeat views: RL methods draw from the policy instead of repeating
+    (`policy_samples`, on), the POMDP ranking can put non-repeats first (`fixed_set`, off)."""
     view_vig: VIGConfig = field(default_factory=_view_vig)
     """Ray casting of the POMDP view ranking."""
     lookahead: bool = True
     """Two-step look-ahead of the POMDP view ranking."""
+    vig_weight: VoxelWeight = "entropy"
+    """Per-voxel weight of every VIG of the episode (POMDP view ranking, VIG_nbv, VIG_push):
+    "entropy" of the expected occupancy (the paper's), or "information", what one more
+    observation tells about the voxel's Beta belief (falls with evidence; `vig.gain_inputs`)."""
     selector: SelectorConfig = field(default_factory=SelectorConfig)
     random_push: RandomPushConfig = field(default_factory=RandomPushConfig)
     informed: InformedPushConfig = field(default_factory=InformedPushConfig)
@@ -152,6 +164,8 @@ class EpisodeConfig:
             raise ValueError(f"certain_threshold={self.certain_threshold}: allowed (0, 1]")
         if self.view_tries < 1:
             raise ValueError(f"view_tries={self.view_tries}: must be >= 1")
+        if self.vig_weight not in VOXEL_WEIGHTS:
+            raise ValueError(f"vig_weight={self.vig_weight!r}: allowed {', '.join(VOXEL_WEIGHTS)}")
         if self.post_push_forget is not None and not 0.0 < self.post_push_forget < 1.0:
             raise ValueError(f"post_push_forget={self.post_push_forget}: allowed (0, 1) or None")
         if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
@@ -160,6 +174,7 @@ class EpisodeConfig:
                 "allowed 8..4096"
             )
         self.view_vig.validate("view_vig.")
+        self.repeats.validate("repeats.")
         self.selector.validate()
         self.random_push.validate()
         self.informed.validate()
@@ -228,12 +243,14 @@ class _Episode:
         if method.views == "random":
             self.views = RandomViews(shelf, seed)
         elif method.views == "pomdp":
-            self.views = POMDPViews(shelf, self.grid, cfg.view_vig, cfg.lookahead)
+            self.views = POMDPViews(
+                shelf, self.grid, cfg.view_vig, cfg.lookahead, cfg.vig_weight, cfg.repeats
+            )
         else:
             from mem_maniskill.planning.rl_views import RLViews  # SB3 only where needed
 
             path = cfg.policy_path(method.policy == "privileged")
-            self.views = RLViews(shelf, self.grid, path)
+            self.views = RLViews(shelf, self.grid, path, repeats=cfg.repeats)
             view_policy = self.views.view_for
         predictor: PushPredictor | None = None
         self.sampler: PushSampler | None = None
@@ -253,7 +270,14 @@ class _Episode:
                 informed = replace(cfg.informed, variant=method.variant)
                 self.sampler = InformedPushSampler(self.grid, informed, self.u.push_config)
         self.selector = ActionSelector(
-            shelf, self.grid, predictor, self.u.push_config, cfg.selector, view_policy, cfg.device
+            shelf,
+            self.grid,
+            predictor,
+            self.u.push_config,
+            cfg.selector,
+            view_policy,
+            cfg.device,
+            cfg.vig_weight,
         )
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()

@@ -10,11 +10,13 @@ executed view saw (the policy keeps its history of height maps).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Protocol
 
 import torch
+import torch.nn.functional as F
 
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
@@ -22,7 +24,7 @@ from mem_maniskill.geometry.views import ViewSpace, fixed_views, random_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.planning.vig import VIGConfig, entropy, visibility
+from mem_maniskill.planning.vig import VIGConfig, VoxelWeight, entropy, gain_inputs, visibility
 
 
 @dataclass
@@ -37,6 +39,48 @@ class ViewCandidate:
     """One-step VIG under the proposer's ray-casting config."""
     value: float | None = None
     """The value the proposer ranked by (two-step VIG for POMDPViews)."""
+
+
+@dataclass
+class RepeatAvoidance:
+    """Avoiding near-repeat views: a view within `distance_m` and `angle_deg` of one executed
+    earlier in the episode adds almost nothing (measured: -0.003 to +0.001 sem mIoU per
+    revisit against +0.004 to +0.024 per new view), yet planners return to such views: a
+    learned policy sees only its last N_hist views, and the fixed set's VIG ranks the
+    neighbours of a good view next to it."""
+
+    policy_samples: int = 32
+    """View policies (RL methods): when the policy's view is a repeat, the first of this many
+    draws of its own action distribution that is not (the policy's view when none); 0: off."""
+    fixed_set: bool = False
+    """POMDP view ranking: propose the views that repeat none executed first, in VIG order,
+    then the repeats (False: the ranking as it is)."""
+    distance_m: float = 0.1
+    """Camera positions closer than this (m) ..."""
+    angle_deg: float = 15.0
+    """... with view directions within this angle (deg) are a repeat."""
+
+    def validate(self, prefix: str = "") -> None:
+        if self.policy_samples < 0:
+            raise ValueError(f"{prefix}policy_samples={self.policy_samples}: must be >= 0")
+        if self.distance_m <= 0:
+            raise ValueError(f"{prefix}distance_m={self.distance_m}: must be > 0")
+        if not 0 < self.angle_deg <= 180:
+            raise ValueError(f"{prefix}angle_deg={self.angle_deg}: allowed (0, 180]")
+
+    def repeats(
+        self, position: torch.Tensor, target: torch.Tensor, past: list[ViewCandidate]
+    ) -> torch.Tensor:
+        """[B] whether each view (positions [B, 3], targets [B, 3]) repeats one of `past`."""
+        if not past:
+            return torch.zeros(position.shape[0], dtype=torch.bool)
+        p_old = torch.stack([v.position for v in past]).float()
+        d_old = torch.stack([v.target for v in past]).float() - p_old
+        d_new = target.float() - position.float()
+        cos = F.cosine_similarity(d_new[:, None], d_old[None], dim=-1)
+        close = torch.cdist(position.float(), p_old) < self.distance_m
+        aligned = cos > math.cos(math.radians(self.angle_deg))
+        return (close & aligned).any(dim=1)
 
 
 class ViewProposer(Protocol):
@@ -68,16 +112,22 @@ class RandomViews:
 
 
 def two_step_values(
-    p_occ: torch.Tensor, poses: torch.Tensor, grid: GridSpec, cfg: VIGConfig, lookahead: bool
+    p_occ: torch.Tensor,
+    poses: torch.Tensor,
+    grid: GridSpec,
+    cfg: VIGConfig,
+    lookahead: bool,
+    weight: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """(one-step gains [V], values [V]) of the views for one occupancy map [X, Y, Z].
+    """(one-step gains [V], values [V]) of the views for one occupancy map [X, Y, Z] with
+    per-voxel weights h (`weight` [X, Y, Z]; default the entropy of p_occ).
 
     The two-step value adds the best second view's gain with the first view's expected
     visibility counted as known: G2[i, j] = sum_n h_n (1 - vis_i,n) vis_j,n, i.e. one matrix
     product over the views' visibility maps.
     """
     vis = visibility(p_occ, poses, grid, cfg).flatten(1)  # [V, N]
-    h = entropy(p_occ).flatten()
+    h = (entropy(p_occ) if weight is None else weight).flatten()
     g1 = vis @ h
     if not lookahead:
         return g1, g1
@@ -92,23 +142,37 @@ class POMDPViews:
     name = "pomdp"
 
     def __init__(
-        self, shelf: ShelfGeometry, grid: GridSpec, cfg: VIGConfig, lookahead: bool = True
+        self,
+        shelf: ShelfGeometry,
+        grid: GridSpec,
+        cfg: VIGConfig,
+        lookahead: bool = True,
+        weight: VoxelWeight = "entropy",
+        repeats: RepeatAvoidance | None = None,
     ):
         self.grid = grid
         self.cfg = cfg
         self.lookahead = lookahead
+        self.weight = weight
+        self.repeats = repeats or RepeatAvoidance()
+        self.executed: list[ViewCandidate] = []
         self.position, self.target = fixed_views(shelf)
         self.poses = look_at_pose(self.position, self.target)
 
     def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
-        p = belief.occupancy_prob()[0]
-        g1, value = two_step_values(p, self.poses.to(p.device), self.grid, self.cfg, self.lookahead)
+        p, h = (x[0] for x in gain_inputs(belief, self.weight))
+        poses = self.poses.to(p.device)
+        g1, value = two_step_values(p, poses, self.grid, self.cfg, self.lookahead, h)
         g1, value = g1.cpu(), value.cpu()
-        for i in torch.argsort(value, descending=True).tolist():
-            if i not in exclude:
-                yield ViewCandidate(
-                    self.position[i], self.target[i], i, float(g1[i]), float(value[i])
-                )
+        order = [i for i in torch.argsort(value, descending=True).tolist() if i not in exclude]
+        if self.repeats.fixed_set and self.executed and order:
+            again = self.repeats.repeats(self.position[order], self.target[order], self.executed)
+            order = [i for i, r in zip(order, again.tolist()) if not r] + [
+                i for i, r in zip(order, again.tolist()) if r
+            ]
+        for i in order:
+            yield ViewCandidate(self.position[i], self.target[i], i, float(g1[i]), float(value[i]))
 
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
-        """The ranking depends on the belief only (the loop tracks visited indices)."""
+        """Remember the executed view (repeat avoidance; the loop tracks visited indices)."""
+        self.executed.append(view)

@@ -2,9 +2,11 @@
 
 The proposer keeps the agent's observation of the episode (the height maps the executed views
 observed and their normalised actions, as in MEM-ShelfNBV-v1) and queries the policy on the
-current belief: its deterministic action is the first candidate; when the arm cannot reach
-it, the next candidates are samples of the policy's own action distribution. `view_for` gives
-the policy's view for any belief (a push's predicted one, for VIG_push).
+current belief: its deterministic action is the first candidate (with `RepeatAvoidance` on:
+the first of a batch of the policy's samples that repeats no executed view, when the
+deterministic one does); when the arm cannot reach it, the next candidates are samples of the
+policy's own action distribution. `view_for` gives the policy's view for any belief (a push's
+predicted one, for VIG_push).
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.planning.proposers import ViewCandidate
+from mem_maniskill.planning.proposers import RepeatAvoidance, ViewCandidate
 from mem_maniskill.rl.observation import (
     History,
     NBVObsConfig,
@@ -42,8 +44,12 @@ class RLViews:
         policy_path: str | os.PathLike,
         obs: NBVObsConfig | None = None,
         space: ViewSpace | None = None,
+        repeats: RepeatAvoidance | None = None,
     ):
         self.shelf, self.grid = shelf, grid
+        self.repeats = repeats or RepeatAvoidance()
+        self.repeats.validate("repeats.")
+        self.executed: list[ViewCandidate] = []
         self.obs = obs or NBVObsConfig()
         self.space = space or ViewSpace()
         expected = observation_space(grid.shape[:2], self.obs.history)
@@ -55,8 +61,22 @@ class RLViews:
         return observation(belief.to("cpu"), self.history, self.obs)
 
     def action(self, belief: Belief) -> torch.Tensor:
-        """The policy's deterministic action [6] on a belief (batch index 0)."""
-        return self.policy.act(self._observe(belief))[0]
+        """The policy's action [6] on a belief (batch index 0): the deterministic one, or
+        with `RepeatAvoidance` on and that one a repeat, the first sample that is not."""
+        return self._first(self._observe(belief))
+
+    def _first(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        action = self.policy.act(obs)[0]
+        if self.repeats.policy_samples == 0 or not self._repeat(action[None])[0]:
+            return action
+        drawn = self.policy.draws(obs, self.repeats.policy_samples)
+        fresh = torch.nonzero(~self._repeat(drawn)).flatten()
+        return drawn[int(fresh[0])] if len(fresh) else action
+
+    def _repeat(self, actions: torch.Tensor) -> torch.Tensor:
+        """[B] whether each action's view repeats an executed one."""
+        p, t = self.space.to_world(actions, self.shelf)
+        return self.repeats.repeats(p, t, self.executed)
 
     def view_for(self, belief: Belief) -> tuple[torch.Tensor, torch.Tensor]:
         """Camera position [3] and target [3] the policy chooses on `belief`."""
@@ -65,7 +85,7 @@ class RLViews:
 
     def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
         obs = self._observe(belief)
-        action = self.policy.act(obs)[0]
+        action = self._first(obs)
         while True:
             p, t = self.space.to_world(action[None], self.shelf)
             cand = ViewCandidate(p[0], t[0])
@@ -79,6 +99,7 @@ class RLViews:
         if action is None:
             action = self.space.to_action(view.position, view.target, self.shelf)[0]
         self._actions.clear()
+        self.executed.append(view)
         seen = torch.ones(1, dtype=torch.bool, device=evidence.occupied.device)
         heights = evidence_heights(evidence, seen).cpu()
         self.history.push(heights, action[None].clamp(-1, 1))

@@ -29,7 +29,14 @@ from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.planning.pushes import Push
-from mem_maniskill.planning.vig import ViewGains, VIGConfig, dense_vig, vig
+from mem_maniskill.planning.vig import (
+    ViewGains,
+    VIGConfig,
+    VoxelWeight,
+    dense_vig,
+    gain_inputs,
+    vig,
+)
 
 
 def _selector_vig() -> VIGConfig:
@@ -88,8 +95,11 @@ class ActionSelector:
         config: SelectorConfig | None = None,
         view_policy: Callable[[Belief], tuple[torch.Tensor, torch.Tensor]] | None = None,
         device: str | torch.device = "cpu",
+        weight: VoxelWeight = "entropy",
     ):
+        """`weight`: the VIG's per-voxel weight (`vig.gain_inputs`), the same for both gains."""
         self.view_policy = view_policy
+        self.weight = weight
         self.cfg = config or SelectorConfig()
         self.cfg.validate()
         self.shelf, self.grid = shelf, grid
@@ -103,15 +113,18 @@ class ActionSelector:
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
         """VIG of one view (the proposed one) on the current belief."""
         pose = look_at_pose(position.reshape(1, 3).float(), target.reshape(1, 3).float())
-        return float(vig(belief.occupancy_prob()[:1], pose, self.grid, self.cfg.vig)[0, 0])
+        p, h = gain_inputs(_element(belief, 0), self.weight)
+        return float(vig(p, pose, self.grid, self.cfg.vig, weight=h)[0, 0])
 
     def fixed_view_gains(self, belief: Belief) -> torch.Tensor:
         """[B, V] VIG of the fixed views on each map of `belief` (batched: one pass over
         maps x views x rays; reference: one dense visibility pass per map)."""
-        p = belief.occupancy_prob()
+        p, h = gain_inputs(belief, self.weight)
         if self.cfg.batched:
-            return self._gains()(p)
-        return torch.stack([dense_vig(m, self.poses, self.grid, self.cfg.vig) for m in p])
+            return self._gains()(p, weight=h)
+        return torch.stack(
+            [dense_vig(m, self.poses, self.grid, self.cfg.vig, w) for m, w in zip(p, h)]
+        )
 
     def _gains(self) -> ViewGains:
         """The fixed set's rays, cast once."""

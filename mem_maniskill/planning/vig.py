@@ -5,8 +5,12 @@ the grid's box and sampled once per voxel length. A sample's visibility is the p
 (1 - p_occ) of the samples before it on its ray. The grid is the shelf's interior: its y-min
 face is the open front (the air before it is free); a ray entering through any other face
 comes through a board or wall and sees nothing. A voxel's visibility is the best over the
-view's rays, and the gain is the sum over voxels of occupancy entropy times visibility
-(paper Sec. III-D, after Marques et al.).
+view's rays, and the gain is the sum over voxels of a per-voxel weight times visibility
+(paper Sec. III-D, after Marques et al.). The weight is the occupancy entropy of the expected
+occupancy (`"entropy"`, the paper's), or the information a new observation of the voxel
+carries about its Beta belief (`"information"`, `voxel_information`): the entropy stays high
+where the map is confident that a voxel is ambiguous (a soft p with much evidence, which no
+view can sharpen); the information falls with the evidence.
 
 `ViewGains` casts a view set's rays once and scores batches of maps over them (the push
 selector's candidates x views x rays in one pass); `visibility` gives the dense per-voxel
@@ -18,12 +22,17 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 import torch.nn.functional as F
 
 from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+
+VoxelWeight = Literal["entropy", "information"]
+VOXEL_WEIGHTS: tuple[str, ...] = ("entropy", "information")
 
 
 def _ray_camera() -> WristCamera:
@@ -56,6 +65,29 @@ class VIGConfig:
 def entropy(p: torch.Tensor) -> torch.Tensor:
     """Binary entropy in nats, exactly 0 at p in {0, 1}."""
     return -(torch.special.xlogy(p, p) + torch.special.xlogy(1 - p, 1 - p))
+
+
+def voxel_information(alpha: torch.Tensor, beta: torch.Tensor) -> torch.Tensor:
+    """Mutual information (nats) between one more Bernoulli observation of a voxel and its
+    occupancy under Beta(alpha, beta): H(E[p]) - E[H(p)]. 0.193 at the prior Beta(1, 1), about
+    1 / (2 (alpha + beta)) with much evidence, whatever the mean."""
+    s = alpha + beta
+    expected = (
+        torch.digamma(s + 1)
+        - (alpha / s) * torch.digamma(alpha + 1)
+        - (beta / s) * torch.digamma(beta + 1)
+    )
+    return (entropy(alpha / s) - expected).clamp(min=0)
+
+
+def gain_inputs(belief: Belief, weight: VoxelWeight) -> tuple[torch.Tensor, torch.Tensor]:
+    """(p_occ, per-voxel weight), both [B, X, Y, Z], of a belief for the VIG functions."""
+    p = belief.occupancy_prob()
+    if weight == "entropy":
+        return p, entropy(p)
+    if weight == "information":
+        return p, voxel_information(belief.alpha, belief.beta)
+    raise ValueError(f"weight={weight!r}: allowed {', '.join(VOXEL_WEIGHTS)}")
 
 
 def _ray_directions(cam_to_world: torch.Tensor, cfg: VIGConfig) -> torch.Tensor:
@@ -229,13 +261,19 @@ class ViewGains:
             pos = torch.nonzero(is_shared[s].reshape(-1)).flatten()
             self.chunks.append(_GainChunk(r, alone, pos, compact[s.reshape(-1)[pos]]))
 
-    def __call__(self, p_occ: torch.Tensor, known: torch.Tensor | None = None) -> torch.Tensor:
+    def __call__(
+        self,
+        p_occ: torch.Tensor,
+        known: torch.Tensor | None = None,
+        weight: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Gains [B, V] for maps p_occ [B, X, Y, Z]; `known` [B, X, Y, Z] in [0, 1] discounts
-        voxels already expected to be seen (the two-step value's second view)."""
+        voxels already expected to be seen (the two-step value's second view); `weight`
+        [B, X, Y, Z] is the per-voxel weight (default: the entropy of p_occ)."""
         if p_occ.ndim != 4 or tuple(p_occ.shape[1:]) != self.grid.shape:
             raise ValueError(f"p_occ: expected [B, *{self.grid.shape}], got {tuple(p_occ.shape)}")
         p = p_occ.to(self.device).float().flatten(1)
-        h = entropy(p)
+        h = entropy(p) if weight is None else weight.to(self.device).float().flatten(1)
         if known is not None:
             h = h * (1 - known.to(self.device).float().flatten(1))
         p_ext, h_ext = _pad_free(p), _pad_free(h)
@@ -258,25 +296,32 @@ def vig(
     grid: GridSpec,
     cfg: VIGConfig | None = None,
     known: torch.Tensor | None = None,
+    weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """Gains [B, V] of V views for B occupancy maps p_occ [B, X, Y, Z] (`ViewGains`; build
     one to reuse the cast rays for a fixed view set).
 
     `known` [B, X, Y, Z] in [0, 1] discounts voxels already expected to be seen (the
-    two-step value uses the first view's visibility here).
+    two-step value uses the first view's visibility here); `weight` as in `ViewGains`.
     """
     if p_occ.ndim != 4:
         raise ValueError(f"p_occ: expected [B, X, Y, Z], got {tuple(p_occ.shape)}")
-    return ViewGains(cam_to_world.to(p_occ.device), grid, cfg)(p_occ, known)
+    return ViewGains(cam_to_world.to(p_occ.device), grid, cfg)(p_occ, known, weight)
 
 
 def dense_vig(
-    p_occ: torch.Tensor, cam_to_world: torch.Tensor, grid: GridSpec, cfg: VIGConfig
+    p_occ: torch.Tensor,
+    cam_to_world: torch.Tensor,
+    grid: GridSpec,
+    cfg: VIGConfig,
+    weight: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """The same gains [V] for one map [X, Y, Z] from the dense visibility maps (`visibility`),
-    one map at a time: the reference of `ViewGains`' batched path."""
+    """The same gains [V] for one map [X, Y, Z] (per-voxel `weight` [X, Y, Z], default the
+    entropy) from the dense visibility maps (`visibility`), one map at a time: the reference
+    of `ViewGains`' batched path."""
     vis = visibility(p_occ, cam_to_world.to(p_occ.device), grid, cfg)
-    return (vis * entropy(p_occ)).flatten(1).sum(-1)
+    h = entropy(p_occ) if weight is None else weight
+    return (vis * h).flatten(1).sum(-1)
 
 
 def vig_reference(

@@ -118,3 +118,13 @@ class NBVPolicy:
         policy = self.model.policy
         batch = {k: v.to(policy.device) for k, v in obs.items()}
         return policy.actor(batch, deterministic=False).clamp(-1, 1).cpu()
+
+    @torch.no_grad()
+    def draws(self, obs: dict[str, torch.Tensor], n: int) -> torch.Tensor:
+        """n actions [n, 6] sampled from the actor's squashed Gaussian on one observation
+        (batch of one): the networks run once, the distribution is sampled n times."""
+        actor = self.model.policy.actor
+        batch = {k: v[:1].to(self.model.policy.device) for k, v in obs.items()}
+        mean, log_std, _ = actor.get_action_dist_params(batch)
+        dist = actor.action_dist.proba_distribution(mean.expand(n, -1), log_std.expand(n, -1))
+        return dist.sample().clamp(-1, 1).cpu()

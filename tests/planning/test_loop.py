@@ -129,6 +129,8 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(random_push=RandomPushConfig(max_tries=0)).validate()
     with pytest.raises(ValueError, match="post_push_forget=1.0"):
         EpisodeConfig(post_push_forget=1.0).validate()
+    with pytest.raises(ValueError, match="vig_weight='gini': allowed entropy, information"):
+        EpisodeConfig(vig_weight="gini").validate()
 
 
 def test_selector_prefers_the_view_unless_a_push_wins_by_delta_view():

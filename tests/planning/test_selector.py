@@ -76,3 +76,18 @@ def test_batched_selection_matches_the_per_candidate_reference(mapped):
 
 def _args(pushes):
     return [p.start for p in pushes], [p.direction for p in pushes], [p.length for p in pushes]
+
+
+def test_information_weighted_gains_batched_match_the_reference(mapped):
+    """The VIG weight "information" through both paths; it never exceeds the entropy's
+    gain (I(y; p) <= H(E[p]) per voxel)."""
+    u, grid, belief = mapped
+    shelf, cfg = u.task_config.shelf, SelectorConfig()
+    info = ActionSelector(shelf, grid, None, u.push_config, cfg, weight="information")
+    ref = ActionSelector(
+        shelf, grid, None, u.push_config, replace(cfg, batched=False), weight="information"
+    )
+    by_entropy = ActionSelector(shelf, grid, None, u.push_config, cfg).fixed_view_gains(belief)
+    gains = info.fixed_view_gains(belief)
+    assert torch.allclose(gains, ref.fixed_view_gains(belief), rtol=1e-4, atol=1e-3)
+    assert torch.all(gains <= by_entropy + 1e-3) and float(gains.max()) > 0

@@ -103,3 +103,36 @@ def test_view_gains_of_a_batch_match_the_dense_path_map_by_map():
     assert bool((again <= g[:2] + 1e-3).all()) and float((g[:2] - again).max()) > 1.0
     with pytest.raises(ValueError, match="p_occ"):
         gains(p[0])
+
+
+def test_information_weight_falls_with_evidence_where_entropy_does_not():
+    from mem_maniskill.planning.vig import voxel_information
+
+    prior = voxel_information(torch.ones(1), torch.ones(1))
+    assert float(prior) == pytest.approx(torch.log(torch.tensor(2.0)).item() - 0.5, abs=1e-5)
+    evidence = torch.tensor([2.0, 10.0, 50.0, 250.0])
+    info = voxel_information(0.2 * evidence, 0.8 * evidence)  # mean 0.2 throughout
+    assert torch.all(info[1:] < info[:-1])
+    assert float(info[-1]) == pytest.approx(1 / (2 * 250.0), rel=0.2)
+    assert float(entropy(torch.tensor(0.2))) > 100 * float(info[-1])
+
+
+def test_information_vig_prefers_the_unseen_side_over_confident_ambiguity():
+    """Left half: p = 0.4 with much evidence (seen, ambiguous); right half: the prior (unseen).
+    Entropy VIG cannot tell them apart, the information VIG looks at the unseen side."""
+    from mem_maniskill.mapping.belief import Belief
+    from mem_maniskill.planning.vig import gain_inputs
+
+    alpha = torch.ones(1, *GRID.shape)
+    beta = torch.ones(1, *GRID.shape)
+    alpha[0, :40], beta[0, :40] = 40.0, 60.0
+    belief = Belief(alpha, beta, torch.ones(1, 3, *GRID.shape[:2]))
+    poses = _views([LEFT, RIGHT])
+    p, h = gain_inputs(belief, "entropy")
+    by_entropy = vig(p, poses, GRID, CFG, weight=h)[0]
+    assert float(by_entropy[0]) > 0.8 * float(by_entropy[1])
+    p, w = gain_inputs(belief, "information")
+    by_info = vig(p, poses, GRID, CFG, weight=w)[0]
+    assert float(by_info[1]) > 3 * float(by_info[0])
+    with pytest.raises(ValueError, match="weight='bald'"):
+        gain_inputs(belief, "bald")

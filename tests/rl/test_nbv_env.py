@@ -144,3 +144,18 @@ def test_shipped_policy_loads_and_acts_deterministically(privileged):
     batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
     a1, a2 = policy.act(batch), policy.act(batch)
     assert torch.equal(a1, a2) and a1.shape == (1, 6) and float(a1.abs().max()) <= 1
+
+
+def test_draws_sample_the_actor_distribution_with_one_forward_pass():
+    from mem_maniskill.planning.loop import EpisodeConfig
+
+    policy = NBVPolicy(load_sac(EpisodeConfig().policy_path(False)))
+    obs = observation_space((80, 40), 4).sample()
+    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    torch.manual_seed(0)
+    drawn = policy.draws(batch, 2000)
+    one_by_one = torch.cat([policy.sample(batch) for _ in range(300)])
+    assert drawn.shape == (2000, 6) and float(drawn.abs().max()) <= 1
+    assert torch.allclose(drawn.mean(0), one_by_one.mean(0), atol=0.04)
+    assert torch.allclose(drawn.std(0), one_by_one.std(0), atol=0.04)
+    assert float(drawn.std(0).min()) > 0.01  # not the deterministic action

@@ -1,0 +1,71 @@
+"""The RL view proposer's test-time repeat avoidance, with the shipped policy on a belief."""
+
+import pytest
+import torch
+
+from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.planning.loop import DEFAULT_POLICY
+from mem_maniskill.planning.proposers import RepeatAvoidance, ViewCandidate
+
+SHELF = ShelfGeometry()
+GRID = GridSpec.preset("coarse", SHELF.interior_min)
+
+
+def _view(position, target) -> ViewCandidate:
+    return ViewCandidate(torch.tensor(position), torch.tensor(target))
+
+
+def test_a_repeat_is_near_in_position_and_direction():
+    rule = RepeatAvoidance(distance_m=0.1, angle_deg=15)
+    past = [_view((0.0, 0.4, 0.2), (0.0, 0.9, 0.1))]
+    p = torch.tensor([[0.05, 0.4, 0.2], [0.05, 0.4, 0.2], [0.3, 0.4, 0.2]])
+    t = torch.tensor([[0.05, 0.9, 0.1], [0.6, 0.9, 0.1], [0.3, 0.9, 0.1]])
+    assert rule.repeats(p, t, past).tolist() == [True, False, False]  # turned 45 deg; 30 cm off
+    assert not rule.repeats(p, t, []).any()
+    with pytest.raises(ValueError, match="repeats.angle_deg=0"):
+        RepeatAvoidance(angle_deg=0).validate("repeats.")
+
+
+def test_the_policy_leaves_a_view_it_has_executed():
+    from mem_maniskill.planning.rl_views import RLViews
+
+    belief = Belief.prior(GRID, NUM_CLASSES)
+    plain = RLViews(SHELF, GRID, DEFAULT_POLICY, repeats=RepeatAvoidance(policy_samples=0))
+    avoid = RLViews(SHELF, GRID, DEFAULT_POLICY)  # the default: 32 draws
+    first = plain.view_for(belief)
+    assert all(torch.equal(a, b) for a, b in zip(first, avoid.view_for(belief)))  # nothing seen
+    for proposer in (plain, avoid):
+        proposer.executed.append(ViewCandidate(*first))
+    rule = avoid.repeats
+    again = plain.view_for(belief)
+    assert rule.repeats(again[0][None], again[1][None], plain.executed).all()  # the same view
+    torch.manual_seed(0)
+    moved = avoid.view_for(belief)
+    assert not rule.repeats(moved[0][None], moved[1][None], avoid.executed).any()
+
+
+def test_the_fixed_set_ranking_puts_non_repeats_first():
+    from mem_maniskill.planning.proposers import POMDPViews
+    from mem_maniskill.planning.vig import VIGConfig
+
+    belief = Belief.prior(GRID, NUM_CLASSES)
+    cfg = VIGConfig(stride=32)
+    plain = POMDPViews(SHELF, GRID, cfg, lookahead=False)
+    avoid = POMDPViews(SHELF, GRID, cfg, lookahead=False, repeats=RepeatAvoidance(fixed_set=True))
+    best = next(plain.candidates(belief, set()))
+    for proposer in (plain, avoid):
+        proposer.observed(best, None)
+    rule = avoid.repeats
+
+    def flags(ranked):
+        return [bool(rule.repeats(c.position[None], c.target[None], [best])) for c in ranked]
+
+    before = flags(plain.candidates(belief, {best.index}))
+    ranked = list(avoid.candidates(belief, {best.index}))
+    after = flags(ranked)
+    assert before != sorted(before)  # the plain ranking mixes repeats in
+    assert after == sorted(after) and sum(after) == sum(before) > 0  # repeats come last
+    assert len(ranked) == 299
