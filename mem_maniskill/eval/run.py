@@ -43,7 +43,8 @@ class RunConfig:
 
     method: str = "pomdp-cnabu-informed"
     """One of: random-view, pomdp-cnabu-view, pomdp-cnabu-push, pomdp-cnabu-push-tof,
-    pomdp-cnabu-informed, pomdp-cnabu-informed-uo."""
+    pomdp-cnabu-informed, pomdp-cnabu-informed-uo, rl-cnabu-view, rl-cnabu-view-privileged,
+    rl-cnabu-push."""
     seed: int = 200000
     """Scene seed (test split: 200000-200999)."""
     trial: int = 0
