@@ -70,6 +70,20 @@ class ViewSpace:
         return (world.float() - lo) / (hi - lo) * 2 - 1
 
 
+def view_separation(
+    position: torch.Tensor,
+    direction: torch.Tensor,
+    past_position: torch.Tensor,
+    past_direction: torch.Tensor,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(distance [A, B] in m, angle [A, B] in rad) between views A (camera positions [A, 3],
+    unit view directions [A, 3]) and views B: how far apart two views are, for the NBV
+    reward's repeat penalty and the planners' repeat avoidance."""
+    distance = (past_position[None] - position[:, None]).norm(dim=-1)
+    cos = (past_direction[None] * direction[:, None]).sum(-1).clamp(-1, 1)
+    return distance, torch.acos(cos)
+
+
 def fixed_views(shelf: ShelfGeometry) -> tuple[torch.Tensor, torch.Tensor]:
     """The fixed view set `shelf.views`: positions [rows*cols*3, 3] and targets [same, 3]
     (world, m).

@@ -20,7 +20,7 @@ import torch.nn.functional as F
 
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
-from mem_maniskill.geometry.views import ViewSpace, fixed_views, random_views
+from mem_maniskill.geometry.views import ViewSpace, fixed_views, random_views, view_separation
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
@@ -75,12 +75,10 @@ class RepeatAvoidance:
         if not past:
             return torch.zeros(position.shape[0], dtype=torch.bool)
         p_old = torch.stack([v.position for v in past]).float()
-        d_old = torch.stack([v.target for v in past]).float() - p_old
-        d_new = target.float() - position.float()
-        cos = F.cosine_similarity(d_new[:, None], d_old[None], dim=-1)
-        close = torch.cdist(position.float(), p_old) < self.distance_m
-        aligned = cos > math.cos(math.radians(self.angle_deg))
-        return (close & aligned).any(dim=1)
+        d_old = F.normalize(torch.stack([v.target for v in past]).float() - p_old, dim=-1)
+        d_new = F.normalize(target.float() - position.float(), dim=-1)
+        distance, angle = view_separation(position.float(), d_new, p_old, d_old)
+        return ((distance < self.distance_m) & (angle < math.radians(self.angle_deg))).any(dim=1)
 
 
 class ViewProposer(Protocol):
@@ -167,9 +165,7 @@ class POMDPViews:
         order = [i for i in torch.argsort(value, descending=True).tolist() if i not in exclude]
         if self.repeats.fixed_set and self.executed and order:
             again = self.repeats.repeats(self.position[order], self.target[order], self.executed)
-            order = [i for i, r in zip(order, again.tolist()) if not r] + [
-                i for i, r in zip(order, again.tolist()) if r
-            ]
+            order = [i for _, i in sorted(zip(again.tolist(), order), key=lambda r: r[0])]
         for i in order:
             yield ViewCandidate(self.position[i], self.target[i], i, float(g1[i]), float(value[i]))
 

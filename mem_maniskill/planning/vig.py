@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 import torch.nn.functional as F
@@ -32,7 +32,7 @@ from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
 VoxelWeight = Literal["entropy", "information"]
-VOXEL_WEIGHTS: tuple[str, ...] = ("entropy", "information")
+VOXEL_WEIGHTS: tuple[str, ...] = get_args(VoxelWeight)
 
 
 def _ray_camera() -> WristCamera:

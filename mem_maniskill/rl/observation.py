@@ -21,6 +21,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from mem_maniskill.geometry.views import view_separation
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.ground_truth import GroundTruth
@@ -169,8 +170,7 @@ def repeat_penalty(
         return 0.0
     p = torch.stack([v[0] for v in past]).to(position.device)
     e = torch.stack([v[1] for v in past]).to(position.device)
-    p_dist = (p - position).norm(dim=-1)
-    e_dist = torch.acos((e * direction).sum(-1).clamp(-1, 1))
+    p_dist, e_dist = (d[0] for d in view_separation(position[None], direction[None], p, e))
     close = (p_dist <= cfg.theta_p) & (e_dist <= cfg.theta_e)
     terms = cfg.gamma_p * (cfg.theta_p - p_dist) / cfg.theta_p
     terms = terms + cfg.gamma_e * (cfg.theta_e - e_dist) / cfg.theta_e
