@@ -317,7 +317,8 @@ class _Episode:
             d.pushes = self.sample_pushes()
             d.options = self.selector.evaluate_pushes(self.belief, d.pushes)
             if d.options:
-                d.vig_best = self.selector.best_view_gain(self.belief)
+                proposed = d.vig_nbv if view is not None else None
+                d.vig_best = self.selector.best_view_gain(self.belief, proposed)
                 d.chosen = self.selector.choose(d.vig_best, d.options)
             if view is None and d.options:
                 d.chosen = max(d.options, key=lambda o: o.vig_push)

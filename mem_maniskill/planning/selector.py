@@ -132,10 +132,14 @@ class ActionSelector:
             self._fixed_gains = ViewGains(self.poses, self.grid, self.cfg.vig)
         return self._fixed_gains
 
-    def best_view_gain(self, belief: Belief) -> float:
-        """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief (with
-        a view policy: the VIG of the policy's view)."""
+    def best_view_gain(self, belief: Belief, proposed: float | None = None) -> float:
+        """VIG_nbv for the decision: the best fixed-set view's VIG on the current belief. With
+        a view policy it is the VIG of the policy's view: `proposed`, the gain of the view this
+        step would execute, when there is one (a fresh query could draw another view), else
+        the policy is asked."""
         if self.view_policy is not None:
+            if proposed is not None:
+                return proposed
             return self.view_gain(belief, *self.view_policy(belief))
         return float(self.fixed_view_gains(_element(belief, 0)).max())
 

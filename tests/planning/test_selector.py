@@ -12,7 +12,7 @@ from mem_maniskill.cnabu.inference import (
     view_update,
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
-from mem_maniskill.geometry.views import view_sequence
+from mem_maniskill.geometry.views import fixed_views, view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.planning.informed import InformedPushSampler
@@ -91,3 +91,23 @@ def test_information_weighted_gains_batched_match_the_reference(mapped):
     gains = info.fixed_view_gains(belief)
     assert torch.allclose(gains, ref.fixed_view_gains(belief), rtol=1e-4, atol=1e-3)
     assert torch.all(gains <= by_entropy + 1e-3) and float(gains.max()) > 0
+
+
+def test_view_policy_gain_is_the_proposed_views(mapped):
+    """With a view policy, VIG_nbv is the gain of the view the step executes, not of a fresh
+    query (a policy with repeat avoidance may draw another view)."""
+    u, grid, belief = mapped
+    shelf = u.task_config.shelf
+    asked = []
+
+    positions, targets = fixed_views(shelf)
+
+    def policy(b):
+        asked.append(1)
+        return positions[150], targets[150]
+
+    sel = ActionSelector(shelf, grid, None, u.push_config, view_policy=policy)
+    own = sel.view_gain(belief, *policy(belief))
+    assert own > 0
+    assert sel.best_view_gain(belief, 1.25) == 1.25 and len(asked) == 1
+    assert sel.best_view_gain(belief) == pytest.approx(own) and len(asked) == 2
