@@ -7,9 +7,11 @@ Layout of a shard file `shard_NNNNN.h5`: one group per scene `scene_<seed>` hold
 and, for push data, a subgroup `pushes` with one group `0`, `1`, ... per push, each executed
 from the same state after the views (attributes `start`, `end`, `width`, `z`, `heading`,
 `roll`, `footprint` (the gripper's corners at the start), `collision`; `gt_occupancy_after`,
-`gt_semantics_after`, per-object `displacement`). Shards of format 1 hold at most one push,
-in a subgroup `push` (the oldest without `heading`, `roll`, `footprint`); they read as a
-list of one.
+`gt_semantics_after`, per-object `displacement`; with `mem generate --post-views M`, also
+the evidence of M views of the scene after the push: `ev_occupied_after`, `ev_free_after`
+[M,X,Y,Z], `ev_semantic_after` [M,X,Y], `actions_after` [M,6]). Shards of format 1 hold
+at most one push, in a subgroup `push` (the oldest without `heading`, `roll`, `footprint`);
+they read as a list of one.
 Shards are written to a temporary name and renamed when complete, so a crashed run leaves
 no half shard and a rerun resumes with the missing ones.
 """
@@ -46,6 +48,35 @@ class PushRecord:
     gt_semantics_after: np.ndarray
     displacement: np.ndarray
     collision: bool
+    views_after: ViewEvidence | None = None
+    """Views of the scene after the push (None: not recorded)."""
+
+    @property
+    def num_views_after(self) -> int:
+        return 0 if self.views_after is None else self.views_after.num_views
+
+
+@dataclass
+class ViewEvidence:
+    """The evidence of K views as numpy arrays: occupied / free [K,X,Y,Z] bool, semantic
+    [K,X,Y] int8 (-1 unseen), the views' actions [K,6]."""
+
+    occupied: np.ndarray
+    free: np.ndarray
+    semantic: np.ndarray
+    actions: np.ndarray
+
+    @property
+    def num_views(self) -> int:
+        return int(self.occupied.shape[0])
+
+    def evidence(self, k: int) -> Evidence:
+        """Evidence of view k as batched torch tensors (batch 1)."""
+        return Evidence(
+            torch.from_numpy(self.occupied[k])[None],
+            torch.from_numpy(self.free[k])[None],
+            torch.from_numpy(self.semantic[k].astype(np.int64))[None],
+        )
 
 
 @dataclass
@@ -68,11 +99,8 @@ class SceneRecord:
 
     def evidence(self, k: int) -> Evidence:
         """Evidence of view k as batched torch tensors (batch 1)."""
-        return Evidence(
-            torch.from_numpy(self.ev_occupied[k])[None],
-            torch.from_numpy(self.ev_free[k])[None],
-            torch.from_numpy(self.ev_semantic[k].astype(np.int64))[None],
-        )
+        views = ViewEvidence(self.ev_occupied, self.ev_free, self.ev_semantic, self.actions)
+        return views.evidence(k)
 
 
 def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
@@ -112,6 +140,12 @@ def _write_push(p: h5py.Group, push: PushRecord, opts: dict) -> None:
     p.create_dataset("gt_occupancy_after", data=push.gt_occupancy_after, **opts)
     p.create_dataset("gt_semantics_after", data=push.gt_semantics_after.astype(np.uint8), **opts)
     p.create_dataset("displacement", data=push.displacement.astype(np.float32))
+    if push.views_after is not None:
+        v = push.views_after
+        p.create_dataset("ev_occupied_after", data=v.occupied, **opts)
+        p.create_dataset("ev_free_after", data=v.free, **opts)
+        p.create_dataset("ev_semantic_after", data=v.semantic.astype(np.int8), **opts)
+        p.create_dataset("actions_after", data=v.actions.astype(np.float32))
 
 
 def read_shard(path: Path) -> tuple[GridSpec, list[SceneRecord]]:
@@ -166,6 +200,18 @@ def _read_push(p: h5py.Group) -> PushRecord:
         p["gt_semantics_after"][()],
         p["displacement"][()],
         bool(p.attrs["collision"]),
+        _read_views_after(p),
+    )
+
+
+def _read_views_after(p: h5py.Group) -> ViewEvidence | None:
+    if "ev_occupied_after" not in p:
+        return None
+    return ViewEvidence(
+        p["ev_occupied_after"][()],
+        p["ev_free_after"][()],
+        p["ev_semantic_after"][()],
+        p["actions_after"][()],
     )
 
 

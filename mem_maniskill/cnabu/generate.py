@@ -4,14 +4,16 @@ Each scene of a split (seeds from `tasks/shelf.yaml`) is reset, then the camera 
 sequence of feasible views, a mix of random actions of the RL view space and views of the
 fixed set; each view's evidence (classical sensor model) and the exact ground truth are
 stored. With `--pushes K`, K random feasible pushes follow, each executed from the state the
-views left (restored before every push), with what it swept and the ground truth after it.
+views left (restored before every push), with what it swept and the ground truth after it;
+with `--post-views M` also the evidence of M feasible views of the scene after each push (the
+observation CNABU learns to map on from a post-push belief).
 Shards are atomic and the run resumes where it stopped.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Literal
 
@@ -22,6 +24,7 @@ from tqdm import tqdm
 from mem_maniskill.cnabu.data import (
     PushRecord,
     SceneRecord,
+    ViewEvidence,
     read_manifest,
     read_shard,
     write_manifest,
@@ -64,6 +67,9 @@ class GenerateConfig:
     same pre-push state: K push samples share one pre-push belief."""
     push_tries: int = 30
     """Random push candidates tried per push before that push is given up."""
+    post_views: int = 0
+    """Feasible views of the scene after each push (needs `pushes`; 0: none). They follow a
+    view sequence of their own per push (seeded with `post_view_seed`)."""
 
     def validate(self) -> None:
         if self.scenes < 1:
@@ -76,6 +82,10 @@ class GenerateConfig:
             )
         if self.pushes < 0:
             raise ValueError(f"pushes={self.pushes}: must be >= 0")
+        if self.post_views < 0 or (self.post_views and not self.pushes):
+            raise ValueError(f"post_views={self.post_views}: must be >= 0, and 0 without pushes")
+        if self.post_views > self.max_tries:
+            raise ValueError(f"post_views={self.post_views}: at most max_tries={self.max_tries}")
         if self.push_tries < 1:
             raise ValueError(f"push_tries={self.push_tries}: must be >= 1")
         if not 0.0 <= self.random_fraction <= 1.0:
@@ -90,6 +100,8 @@ class GenerateConfig:
         d = asdict(self)
         for k in ("out", "workers", "ray", "scenes"):
             d.pop(k)
+        if not self.post_views:  # datasets made before the field existed resume
+            d.pop("post_views")
         if self.pushes:
             d["push_mechanics"] = PUSH_MECHANICS
         return d
@@ -116,31 +128,28 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     env.reset(seed=seed)
     grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
     gt = u.scene_ground_truth(grid)
-    occ, free, sem, actions = [], [], [], []
-    for action, ev in observed_views(u, seed, cfg.view_sequence(), grid):
-        occ.append(ev.occupied[0].numpy())
-        free.append(ev.free[0].numpy())
-        sem.append(ev.semantic[0].numpy().astype(np.int8))
-        actions.append(action)
-    if not occ:
-        raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
-    pushes = pushes_from_state(env, seed, cfg.pushes, cfg.push_tries, grid)
+    views = views_of(u, seed, cfg.view_sequence(), grid)
+    post = replace(cfg.view_sequence(), views=cfg.post_views) if cfg.post_views else None
+    pushes = pushes_from_state(env, seed, cfg.pushes, cfg.push_tries, grid, post)
     return SceneRecord(
         seed,
         gt.occupancy.numpy(),
         gt.semantics.numpy(),
-        np.stack(occ),
-        np.stack(free),
-        np.stack(sem),
-        np.stack(actions),
+        views.occupied,
+        views.free,
+        views.semantic,
+        views.actions,
         pushes,
     )
 
 
-def pushes_from_state(env, seed: int, count: int, tries: int, grid: GridSpec) -> list[PushRecord]:
+def pushes_from_state(
+    env, seed: int, count: int, tries: int, grid: GridSpec, post: ViewSequence | None = None
+) -> list[PushRecord]:
     """`count` random pushes (`random_push`), each executed from the current state of scene
-    `seed`, restored before every push (`restore_scene`); the pushes that found no feasible
-    candidate in `tries` are left out. Deterministic per seed."""
+    `seed`, restored before every push (`restore_scene`), and with `post` the views of the
+    scene after it; the pushes that found no feasible candidate in `tries` are left out.
+    Deterministic per seed."""
     if count == 0:
         return []
     from mem_maniskill.envs.shelf_env import restore_scene
@@ -148,12 +157,33 @@ def pushes_from_state(env, seed: int, count: int, tries: int, grid: GridSpec) ->
     state = env.unwrapped.get_state_dict()
     rng = PrivilegedPushConfig().rng(seed)
     out = []
-    for _ in range(count):
+    for k in range(count):
         restore_scene(env, seed, state)
         push = random_push(env.unwrapped, rng, tries, grid)
         if push is not None:
+            if post is not None:
+                push.views_after = views_of(env.unwrapped, post_view_seed(seed, k), post, grid)
             out.append(push)
     return out
+
+
+def post_view_seed(seed: int, push: int) -> int:
+    """The view-sequence seed of the views after push `push` of scene `seed` (distinct from
+    the scene's own sequence and from the other pushes')."""
+    return seed + (push + 1) * 1_000_003
+
+
+def views_of(u, seed: int, seq: ViewSequence, grid: GridSpec) -> ViewEvidence:
+    """The evidence of the feasible views of sequence `seed` from the current state."""
+    occ, free, sem, actions = [], [], [], []
+    for action, ev in observed_views(u, seed, seq, grid):
+        occ.append(ev.occupied[0].numpy())
+        free.append(ev.free[0].numpy())
+        sem.append(ev.semantic[0].numpy().astype(np.int8))
+        actions.append(action)
+    if not occ:
+        raise RuntimeError(f"view sequence {seed}: no feasible view in {seq.max_tries} tries")
+    return ViewEvidence(np.stack(occ), np.stack(free), np.stack(sem), np.stack(actions))
 
 
 def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> PushRecord | None:
@@ -172,12 +202,20 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
     )
 
 
-def _counts(records: list[SceneRecord]) -> tuple[int, int, int]:
-    """(scenes, views, pushes) of a shard."""
-    return len(records), sum(r.num_views for r in records), sum(len(r.pushes) for r in records)
+def _counts(records: list[SceneRecord]) -> tuple[int, int, int, int]:
+    """(scenes, views, pushes, views after the pushes) of a shard."""
+    after = sum(p.num_views_after for r in records for p in r.pushes)
+    return (
+        len(records),
+        sum(r.num_views for r in records),
+        sum(len(r.pushes) for r in records),
+        after,
+    )
 
 
-def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, tuple[int, int, int]]:
+def _run_shard(
+    job: tuple[Path, list[int], GenerateConfig],
+) -> tuple[str, tuple[int, int, int, int]]:
     path, seeds, cfg = job
     records = [generate_scene(s, cfg) for s in seeds]
     env = _worker_env(cfg)
@@ -250,6 +288,7 @@ def _write_manifest(
             "scenes": sum(c[0] for c in counts.values()),
             "views": sum(c[1] for c in counts.values()),
             "pushes": sum(c[2] for c in counts.values()),
+            "post_views": sum(c[3] for c in counts.values()),
             "shards_total": len(jobs),
         },
         "complete": len(done) == len(jobs),

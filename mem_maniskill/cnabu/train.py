@@ -24,8 +24,12 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from mem_maniskill.cnabu.checkpoint import load_checkpoint, save_checkpoint, slim_checkpoint
-from mem_maniskill.cnabu.data import SceneDataset, SceneRecord
-from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+from mem_maniskill.cnabu.data import PushRecord, SceneDataset, SceneRecord
+from mem_maniskill.cnabu.inference import (
+    ClassicalUpdater,
+    load_observation_updater,
+    load_push_predictor,
+)
 from mem_maniskill.cnabu.losses import beta_loss, dirichlet_loss
 from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
 from mem_maniskill.mapping.belief import Belief
@@ -57,6 +61,16 @@ class TrainConfig:
     resuming from OUT/last.pt."""
     obs_weights: Path | None = None
     """push: observation CNABU that builds the pre-push beliefs (default: classical fusion)."""
+    push_weights: Path | None = None
+    """obs, on data with views after its pushes (`mem generate --post-views`): the manipulation
+    CNABU (frozen) that carries a sequence across its push, as in the mapping loop (default:
+    the shipped weights)."""
+    post_push_forget: float | None = None
+    """obs, push sequences: columns whose P(changed) exceeds this go back to the prior after
+    the push, as the loop's `post_push_forget` does (None: the prediction as it is)."""
+    push_sequences: float = 0.5
+    """obs: share of training batches of such data that run views, a push and views of the
+    scene after it (the rest: view sequences of the scene before the push)."""
     kl_weight: float = 0.2
     anneal_epochs: int = 5
     """The KL term ramps from 0 to kl_weight over these epochs (0: full weight from the start,
@@ -90,6 +104,10 @@ class TrainConfig:
             raise ValueError(f"anneal_epochs={self.anneal_epochs}: must be >= 0")
         if self.width % 8:
             raise ValueError(f"width={self.width}: must be a multiple of 8")
+        if self.post_push_forget is not None and not 0.0 < self.post_push_forget < 1.0:
+            raise ValueError(f"post_push_forget={self.post_push_forget}: allowed (0, 1) or None")
+        if not 0.0 <= self.push_sequences <= 1.0:
+            raise ValueError(f"push_sequences={self.push_sequences}: allowed 0..1")
         if not (self.lr > 0 and math.isfinite(self.lr)):
             raise ValueError(f"lr={self.lr}: must be a positive number")
         if self.model not in ("obs", "push"):
@@ -100,9 +118,13 @@ class TrainConfig:
             raise ValueError(f"push_base={self.push_base!r}: allowed 'rigid', 'prior'")
 
 
-def _evidence(records: list[SceneRecord], index: list[int], device: str) -> Evidence:
+def _evidence(records: list[SceneRecord], index: list[int], device: str = "cpu") -> Evidence:
     """Evidence of view index[i] of records[i], batched."""
-    ev = [r.evidence(k) for r, k in zip(records, index)]
+    return _batch([r.evidence(k) for r, k in zip(records, index)], device)
+
+
+def _batch(ev: list[Evidence], device: str = "cpu") -> Evidence:
+    """Evidences of batch 1 as one batch."""
     return Evidence(
         *(
             torch.cat([getattr(e, f) for e in ev]).to(device)
@@ -147,6 +169,49 @@ def view_order(rng: random.Random, num_views: int, length: int) -> list[int]:
     return order[:length]
 
 
+@dataclass
+class SequencePlan:
+    """The views a training batch runs: per scene, indices of its views before the push and,
+    for a push sequence, the push and indices of the views after it."""
+
+    before: list[list[int]]
+    pushes: list[int] | None = None
+    after: list[list[int]] | None = None
+
+    @property
+    def length(self) -> int:
+        return len(self.before[0]) + (len(self.after[0]) if self.after else 0)
+
+    def views(self, recs: list[SceneRecord], before: bool, device: str) -> list[Evidence]:
+        """The batch's evidence, update by update, of the views before or after the push."""
+        if before:
+            return [
+                _evidence(recs, [o[k] for o in self.before], device)
+                for k in range(len(self.before[0]))
+            ]
+        views = [r.pushes[i].views_after for r, i in zip(recs, self.pushes)]
+        return [
+            _batch([v.evidence(o[k]) for v, o in zip(views, self.after)], device)
+            for k in range(len(self.after[0]))
+        ]
+
+
+def _after_push(r: SceneRecord) -> bool:
+    """Whether a scene holds views of the scene after one of its pushes."""
+    return any(p.num_views_after for p in r.pushes)
+
+
+def _targets(recs: list[SceneRecord], pushes: list[int] | None, device: str):
+    """Ground-truth occupancy and semantics of the batch, before or after the given pushes."""
+    if pushes is None:
+        occ, sem = [r.gt_occupancy for r in recs], [r.gt_semantics for r in recs]
+    else:
+        chosen = [r.pushes[i] for r, i in zip(recs, pushes)]
+        occ = [p.gt_occupancy_after for p in chosen]
+        sem = [p.gt_semantics_after for p in chosen]
+    return _stack(occ, device), _stack(sem, device, torch.long)
+
+
 class ObsTask:
     """Recursive training of the observation CNABU over view sequences."""
 
@@ -159,6 +224,13 @@ class ObsTask:
             height_bins=self.grid.shape[2], num_classes=train_set.num_classes, width=cfg.width
         )
         self.model = ObservationCNABU(net).to(cfg.device)
+        self.predictor = None
+        if any(_after_push(r) for r in (*train_set.records, *val_set.records)):
+            self.predictor = load_push_predictor(cfg.push_weights, cfg.device)
+            if self.predictor.grid != self.grid:
+                raise ValueError(
+                    f"push_weights grid {self.predictor.grid} != data grid {self.grid}"
+                )
 
     def batches(self, rng: random.Random) -> list[list[SceneRecord]]:
         order = list(self.train_set.records)
@@ -170,27 +242,66 @@ class ObsTask:
     def loss(
         self, recs: list[SceneRecord], kl: float, rng: random.Random | None = None, opt=None
     ) -> float:
-        """Mean loss over a recursive run; random sequences of `sequence` views when training
-        (rng given), every view once in order otherwise."""
+        """Mean loss over a recursive run; when training (rng given) random sequences of
+        `sequence` updates, else every view once in order. A batch of scenes with views after
+        their pushes runs, with probability `push_sequences` when training and always when
+        validating, views, a push (the frozen manipulation CNABU) and views after it."""
+        plan = self._plan(recs, rng)
         cfg = self.cfg
-        if rng is None:
-            length = min(r.num_views for r in recs)
-            order = [list(range(length)) for _ in recs]
-        else:
-            length = cfg.sequence
-            order = [view_order(rng, r.num_views, length) for r in recs]
-        occ = _stack([r.gt_occupancy for r in recs], cfg.device)
-        sem = _stack([r.gt_semantics for r in recs], cfg.device, torch.long)
+        before = _targets(recs, None, cfg.device)
         belief = Belief.prior(self.grid, self.model.cfg.num_classes, len(recs), cfg.device)
+        belief, total = self._run(belief, plan.views(recs, True, cfg.device), before, kl, opt)
+        if plan.pushes is None:
+            return total / plan.length
+        belief = self._push(belief, [r.pushes[i] for r, i in zip(recs, plan.pushes)])
+        after = _targets(recs, plan.pushes, cfg.device)
+        belief, more = self._run(belief, plan.views(recs, False, cfg.device), after, kl, opt)
+        return (total + more) / plan.length
+
+    def _plan(self, recs: list[SceneRecord], rng: random.Random | None) -> SequencePlan:
+        """Which views (and which push) a batch runs."""
+        pushed = self.predictor is not None and all(_after_push(r) for r in recs)
+        if rng is None:
+            if not pushed:
+                return SequencePlan([list(range(min(r.num_views for r in recs)))] * len(recs))
+            first = [next(i for i, p in enumerate(r.pushes) if p.views_after) for r in recs]
+            n_after = min(r.pushes[i].num_views_after for r, i in zip(recs, first))
+            pre = [list(range(min(r.num_views for r in recs)))] * len(recs)
+            return SequencePlan(pre, first, [list(range(n_after))] * len(recs))
+        length = self.cfg.sequence
+        if not pushed or length < 2 or rng.random() >= self.cfg.push_sequences:
+            return SequencePlan([view_order(rng, r.num_views, length) for r in recs])
+        n_pre = rng.randint(1, min(min(r.num_views for r in recs), length - 1))
+        chosen = [rng.choice([i for i, p in enumerate(r.pushes) if p.views_after]) for r in recs]
+        pre = [view_order(rng, r.num_views, n_pre) for r in recs]
+        post = [
+            view_order(rng, r.pushes[i].num_views_after, length - n_pre)
+            for r, i in zip(recs, chosen)
+        ]
+        return SequencePlan(pre, chosen, post)
+
+    def _run(self, belief: Belief, evidence: list[Evidence], target, kl: float, opt):
+        """Recursive updates over `evidence`, the loss after each against `target`."""
         total = 0.0
-        for k in range(length):
-            pred = self.model(belief, _evidence(recs, [o[k] for o in order], cfg.device))
-            loss = _map_loss(pred, occ, sem, kl, cfg)
+        for ev in evidence:
+            pred = self.model(belief, ev)
+            loss = _map_loss(pred, *target, kl, self.cfg)
             if opt is not None:
                 _step(opt, loss, self.model)
             total += float(loss.detach())
             belief = Belief(pred.alpha.detach(), pred.beta.detach(), pred.lam.detach())
-        return total / length
+        return belief, total
+
+    def _push(self, belief: Belief, pushes: list[PushRecord]) -> Belief:
+        """Each scene's belief carried across its push by the manipulation CNABU (and with
+        `post_push_forget` its changed columns forgotten)."""
+        out = []
+        for i, p in enumerate(pushes):
+            predicted, p_changed = self.predictor.predict(belief.element(i), p.swept)
+            if self.cfg.post_push_forget is not None:
+                predicted = predicted.with_columns_forgotten(p_changed > self.cfg.post_push_forget)
+            out.append(predicted)
+        return Belief.cat(out).to(self.cfg.device)
 
     def val_batches(self) -> list[list[SceneRecord]]:
         recs, n = self.val_set.records, self.cfg.batch_size
@@ -211,7 +322,24 @@ class ObsTask:
             for name, b in (("cnabu", learned), ("classical", classical)):
                 for m, v in map_metrics(b.to("cpu"), _gt(r.gt_occupancy, r.gt_semantics)).items():
                     sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_set)
+            if self.predictor is not None and _after_push(r):
+                self._after_push_metrics(r, learned, sums)
         return sums
+
+    def _after_push_metrics(self, r: SceneRecord, belief: Belief, sums: dict) -> None:
+        """Metrics (averaged over the scenes with views after a push) of the belief carried
+        across the scene's first such push, right after it and after those views."""
+        n = sum(_after_push(x) for x in self.val_set)
+        push = next(p for p in r.pushes if p.views_after)
+        gt = _gt(push.gt_occupancy_after, push.gt_semantics_after)
+        belief = self._push(belief, [push])
+        stages = [("after_push", belief)]
+        for k in range(push.num_views_after):
+            belief = self.model(belief, _batch([push.views_after.evidence(k)], self.cfg.device))
+        stages.append(("after_push_views", belief))
+        for name, b in stages:
+            for m, v in map_metrics(b.to("cpu"), gt).items():
+                sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / n
 
 
 @dataclass

@@ -61,6 +61,10 @@ class Belief:
         """The beliefs' batches concatenated, in order."""
         return cls(*(torch.cat([getattr(b, k) for b in beliefs]) for k in ("alpha", "beta", "lam")))
 
+    def element(self, i: int) -> Belief:
+        """Batch element i, as a batch of one."""
+        return Belief(self.alpha[i : i + 1], self.beta[i : i + 1], self.lam[i : i + 1])
+
     def clone(self) -> Belief:
         return Belief(self.alpha.clone(), self.beta.clone(), self.lam.clone())
 

@@ -78,11 +78,6 @@ class PushOption:
     """[1, X, Y] the push CNABU's probability that the push changes each column."""
 
 
-def _element(belief: Belief, i: int) -> Belief:
-    """Batch element i of a belief, as a batch of one."""
-    return Belief(belief.alpha[i : i + 1], belief.beta[i : i + 1], belief.lam[i : i + 1])
-
-
 class ActionSelector:
     """Scores push candidates and decides between the proposed view and the best push."""
 
@@ -113,7 +108,7 @@ class ActionSelector:
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:
         """VIG of one view (the proposed one) on the current belief."""
         pose = look_at_pose(position.reshape(1, 3).float(), target.reshape(1, 3).float())
-        p, h = gain_inputs(_element(belief, 0), self.weight)
+        p, h = gain_inputs(belief.element(0), self.weight)
         return float(vig(p, pose, self.grid, self.cfg.vig, weight=h)[0, 0])
 
     def fixed_view_gains(self, belief: Belief) -> torch.Tensor:
@@ -141,7 +136,7 @@ class ActionSelector:
             if proposed is not None:
                 return proposed
             return self.view_gain(belief, *self.view_policy(belief))
-        return float(self.fixed_view_gains(_element(belief, 0)).max())
+        return float(self.fixed_view_gains(belief.element(0)).max())
 
     def predict(self, belief: Belief, pushes: list[Push]) -> tuple[Belief, torch.Tensor]:
         """Predicted post-push beliefs [P] of the candidates and P(changed) [P, X, Y]
@@ -151,8 +146,8 @@ class ActionSelector:
             yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
             swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
         if self.cfg.batched:
-            return self.predictor.predict_pushes(_element(belief, 0), swept)
-        each = [self.predictor.predict(_element(belief, 0), s) for s in swept]
+            return self.predictor.predict_pushes(belief.element(0), swept)
+        each = [self.predictor.predict(belief.element(0), s) for s in swept]
         return Belief.cat([b for b, _ in each]), torch.cat([p for _, p in each])
 
     def evaluate_pushes(self, belief: Belief, pushes: list[Push]) -> list[PushOption]:
@@ -162,7 +157,7 @@ class ActionSelector:
         if self.predictor is None:
             raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
         predicted, p_changed = self.predict(belief, pushes)
-        beliefs = [_element(predicted, i) for i in range(len(pushes))]
+        beliefs = [predicted.element(i) for i in range(len(pushes))]
         changed = [p_changed[i : i + 1] for i in range(len(pushes))]
         if self.view_policy is not None:
             gains = [self.view_gain(b, *self.view_policy(b)) for b in beliefs]

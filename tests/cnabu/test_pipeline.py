@@ -3,6 +3,7 @@
 import json
 import math
 import random
+from dataclasses import replace
 
 import pytest
 import torch
@@ -25,9 +26,10 @@ def tiny_config(out, **overrides) -> GenerateConfig:
 
 @pytest.fixture(scope="module")
 def tiny_data(tmp_path_factory):
-    """Two scenes of three views and two pushes each: the data of both models' tests."""
+    """Two scenes of three views and two pushes each, each push followed by two views of the
+    scene after it: the data of both models' tests."""
     root = tmp_path_factory.mktemp("cnabu")
-    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1, pushes=2)
+    cfg = tiny_config(root / "data", scenes=2, views=3, scenes_per_shard=1, pushes=2, post_views=2)
     manifest = generate(cfg)
     return root, cfg, manifest
 
@@ -36,6 +38,7 @@ def test_generate_writes_shards_manifest_and_resumes(tiny_data):
     root, cfg, manifest = tiny_data
     assert manifest["complete"] and manifest["counts"]["scenes"] == 2
     assert manifest["counts"]["views"] == 6 and manifest["seeds"] == [100000, 100001]
+    assert manifest["counts"]["post_views"] == 8 and manifest["config"]["post_views"] == 2
     data = SceneDataset(cfg.out)
     r = data.records[0]
     assert r.gt_occupancy.shape == (80, 40, 26) and r.ev_free.shape == (3, 80, 40, 26)
@@ -56,6 +59,8 @@ def test_generate_writes_shards_manifest_and_resumes(tiny_data):
     assert (cfg.out / "shard_00000.h5").stat().st_mtime == mtime
     with pytest.raises(ValueError, match="another config"):
         generate(GenerateConfig(**{**cfg.__dict__, "views": 4}))
+    with pytest.raises(ValueError, match="post_views=2: must be >= 0, and 0 without pushes"):
+        GenerateConfig(pushes=0, post_views=2).validate()
 
 
 def test_train_resume_load_predict(tiny_data):
@@ -213,3 +218,61 @@ def test_push_data_train_predict(tiny_data, tmp_path):
     assert p_changed.shape == (1, 80, 40) and float(pred.beta.min()) >= 1
     with pytest.raises(ValueError, match="'push' checkpoint, expected 'obs'"):
         load_observation_updater(tmp_path / "run" / "best.pt")
+
+
+def test_views_after_a_push_see_the_scene_after_it(tiny_data):
+    _, cfg, _ = tiny_data
+    rec = SceneDataset(cfg.out).records[0]
+    for p in rec.pushes:
+        assert p.num_views_after == 2 and p.views_after.actions.shape == (2, 6)
+        occ = torch.from_numpy(p.views_after.occupied.any(0))
+        near = {}
+        for name, gt in (("after", p.gt_occupancy_after), ("before", rec.gt_occupancy)):
+            grown = torch.nn.functional.max_pool3d(
+                torch.from_numpy(gt).float()[None, None], 3, 1, 1
+            )
+            near[name] = float((occ & (grown[0, 0] > 0)).sum() / occ.sum())
+        assert near["after"] > 0.95 and near["after"] > near["before"]  # the moved scene
+
+
+def test_obs_training_runs_sequences_across_a_push(tiny_data, tmp_path):
+    from mem_maniskill.cnabu.train import ObsTask
+
+    _, cfg, _ = tiny_data
+    data = SceneDataset(cfg.out)
+    tcfg = TrainConfig(
+        data=cfg.out,
+        val=cfg.out,
+        out=tmp_path / "run",
+        epochs=1,
+        batch_size=2,
+        width=8,
+        sequence=5,
+        push_sequences=1.0,
+        threads=1,
+    )
+    task = ObsTask(tcfg, data, data)
+    assert task.predictor is not None  # the shipped push model carries sequences across
+    plan = task._plan(data.records, random.Random(0))
+    assert plan.pushes is not None and plan.length == 5
+    assert 1 <= len(plan.before[0]) <= 3 and len(plan.after[0]) == 5 - len(plan.before[0])
+    assert all(max(o) < 2 for o in plan.after)  # indices of the two views after the push
+    val = task._plan(data.records, None)  # validation: all views, the first push, all after
+    assert val.pushes == [0, 0] and val.length == 3 + 2
+    res = train(tcfg)
+    row = res["history"][0]
+    assert math.isfinite(row["train_loss"]) and math.isfinite(row["val_loss"])
+    assert {"after_push/sem_miou", "after_push_views/sem_miou"} <= set(row)
+    forgetting = ObsTask(replace(tcfg, post_push_forget=0.3), data, data)
+    rec = data.records[0]
+    updater, b = load_observation_updater(), Belief.prior(data.grid, 15)
+    for k in range(rec.num_views):
+        b = updater.update(b, rec.evidence(k))
+    carried = task._push(b, [rec.pushes[0]]), forgetting._push(b, [rec.pushes[0]])
+    # the columns the push changed are back at the prior: less evidence than predicted
+    evidence = [float((c.alpha + c.beta).sum()) for c in carried]
+    assert evidence[1] < evidence[0]
+    with pytest.raises(ValueError, match="post_push_forget=1.0: allowed"):
+        TrainConfig(post_push_forget=1.0).validate()
+    with pytest.raises(ValueError, match="push_sequences=1.5: allowed 0..1"):
+        TrainConfig(push_sequences=1.5).validate()
