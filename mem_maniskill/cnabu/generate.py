@@ -129,6 +129,8 @@ def generate_scene(seed: int, cfg: GenerateConfig) -> SceneRecord:
     grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
     gt = u.scene_ground_truth(grid)
     views = views_of(u, seed, cfg.view_sequence(), grid)
+    if views is None:
+        raise RuntimeError(f"scene {seed}: no feasible view in {cfg.max_tries} tries")
     post = replace(cfg.view_sequence(), views=cfg.post_views) if cfg.post_views else None
     pushes = pushes_from_state(env, seed, cfg.pushes, cfg.push_tries, grid, post)
     return SceneRecord(
@@ -161,7 +163,7 @@ def pushes_from_state(
         restore_scene(env, seed, state)
         push = random_push(env.unwrapped, rng, tries, grid)
         if push is not None:
-            if post is not None:
+            if post is not None:  # None when the scene after the push allows no view
                 push.views_after = views_of(env.unwrapped, post_view_seed(seed, k), post, grid)
             out.append(push)
     return out
@@ -173,8 +175,9 @@ def post_view_seed(seed: int, push: int) -> int:
     return seed + (push + 1) * 1_000_003
 
 
-def views_of(u, seed: int, seq: ViewSequence, grid: GridSpec) -> ViewEvidence:
-    """The evidence of the feasible views of sequence `seed` from the current state."""
+def views_of(u, seed: int, seq: ViewSequence, grid: GridSpec) -> ViewEvidence | None:
+    """The evidence of the feasible views of sequence `seed` from the current state (None:
+    none was feasible)."""
     occ, free, sem, actions = [], [], [], []
     for action, ev in observed_views(u, seed, seq, grid):
         occ.append(ev.occupied[0].numpy())
@@ -182,7 +185,7 @@ def views_of(u, seed: int, seq: ViewSequence, grid: GridSpec) -> ViewEvidence:
         sem.append(ev.semantic[0].numpy().astype(np.int8))
         actions.append(action)
     if not occ:
-        raise RuntimeError(f"view sequence {seed}: no feasible view in {seq.max_tries} tries")
+        return None
     return ViewEvidence(np.stack(occ), np.stack(free), np.stack(sem), np.stack(actions))
 
 
