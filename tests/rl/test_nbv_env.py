@@ -150,12 +150,17 @@ def test_draws_sample_the_actor_distribution_with_one_forward_pass():
     from mem_maniskill.planning.loop import EpisodeConfig
 
     policy = NBVPolicy(load_sac(EpisodeConfig().policy_path(False)))
-    obs = observation_space((80, 40), 4).sample()
-    batch = {k: torch.as_tensor(v)[None] for k, v in obs.items()}
+    space = observation_space((80, 40), 4)
+    space.seed(0)
+    batch = {k: torch.as_tensor(v)[None] for k, v in space.sample().items()}
     torch.manual_seed(0)
     drawn = policy.draws(batch, 2000)
     one_by_one = torch.cat([policy.sample(batch) for _ in range(300)])
     assert drawn.shape == (2000, 6) and float(drawn.abs().max()) <= 1
-    assert torch.allclose(drawn.mean(0), one_by_one.mean(0), atol=0.04)
-    assert torch.allclose(drawn.std(0), one_by_one.std(0), atol=0.04)
-    assert float(drawn.std(0).min()) > 0.01  # not the deterministic action
+    # Same distribution: means and spreads within 4 standard errors of each other.
+    s1, s2 = drawn.std(0), one_by_one.std(0)
+    mean_se = (s1**2 / 2000 + s2**2 / 300).sqrt()
+    assert bool(((drawn.mean(0) - one_by_one.mean(0)).abs() < 4 * mean_se).all())
+    std_se = (s1**2 / 4000 + s2**2 / 600).sqrt()
+    assert bool(((s1 - s2).abs() < 4 * std_se).all())
+    assert float(s1.min()) > 0.01  # not the deterministic action
