@@ -24,6 +24,7 @@ DATA_FILES = [
     "tasks/benchmark/paper_values.yaml",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",
+    "assets/weights/cnabu_obs_push.pt",
     "assets/weights/cnabu_push.pt",
 ]
 

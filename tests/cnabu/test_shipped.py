@@ -28,6 +28,11 @@ def test_shipped_weights_load_and_are_small():
     obs = load_observation_updater()
     push = load_push_predictor()
     assert obs.grid == push.grid == GridSpec.preset("coarse", (-0.4, 0.7, 0.0))
+    # the alternative trained across pushes: the same network, other weights
+    across = load_observation_updater(default_weights("obs").with_name("cnabu_obs_push.pt"))
+    assert across.grid == obs.grid and across.model.cfg == obs.model.cfg
+    key = next(iter(obs.model.state_dict()))
+    assert not torch.equal(across.model.state_dict()[key], obs.model.state_dict()[key])
 
 
 def test_rigid_base_push_weights_carry_a_box_with_the_tool():
