@@ -102,6 +102,11 @@ class SceneRecord:
         views = ViewEvidence(self.ev_occupied, self.ev_free, self.ev_semantic, self.actions)
         return views.evidence(k)
 
+    @property
+    def pushes_seen_after(self) -> list[int]:
+        """Indices of the pushes with views of the scene after them."""
+        return [i for i, p in enumerate(self.pushes) if p.num_views_after]
+
 
 def write_shard(path: Path, records: list[SceneRecord], grid: GridSpec) -> None:
     """Write scenes to `path` atomically (`save_atomic`)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 import torch
@@ -205,20 +205,26 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
     )
 
 
-def _counts(records: list[SceneRecord]) -> tuple[int, int, int, int]:
-    """(scenes, views, pushes, views after the pushes) of a shard."""
-    after = sum(p.num_views_after for r in records for p in r.pushes)
-    return (
+class ShardCounts(NamedTuple):
+    """What a shard holds (the manifest's `counts`, summed over shards)."""
+
+    scenes: int
+    views: int
+    pushes: int
+    post_views: int
+    """Views of the scenes after their pushes."""
+
+
+def _counts(records: list[SceneRecord]) -> ShardCounts:
+    return ShardCounts(
         len(records),
         sum(r.num_views for r in records),
         sum(len(r.pushes) for r in records),
-        after,
+        sum(p.num_views_after for r in records for p in r.pushes),
     )
 
 
-def _run_shard(
-    job: tuple[Path, list[int], GenerateConfig],
-) -> tuple[str, tuple[int, int, int, int]]:
+def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, ShardCounts]:
     path, seeds, cfg = job
     records = [generate_scene(s, cfg) for s in seeds]
     env = _worker_env(cfg)
@@ -288,10 +294,7 @@ def _write_manifest(
         "config": cfg.identity(),
         "shards": [j[0].name for j in done],
         "counts": {
-            "scenes": sum(c[0] for c in counts.values()),
-            "views": sum(c[1] for c in counts.values()),
-            "pushes": sum(c[2] for c in counts.values()),
-            "post_views": sum(c[3] for c in counts.values()),
+            **{k: sum(getattr(c, k) for c in counts.values()) for k in ShardCounts._fields},
             "shards_total": len(jobs),
         },
         "complete": len(done) == len(jobs),

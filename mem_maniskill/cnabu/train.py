@@ -196,11 +196,6 @@ class SequencePlan:
         ]
 
 
-def _after_push(r: SceneRecord) -> bool:
-    """Whether a scene holds views of the scene after one of its pushes."""
-    return any(p.num_views_after for p in r.pushes)
-
-
 def _targets(recs: list[SceneRecord], pushes: list[int] | None, device: str):
     """Ground-truth occupancy and semantics of the batch, before or after the given pushes."""
     if pushes is None:
@@ -225,7 +220,7 @@ class ObsTask:
         )
         self.model = ObservationCNABU(net).to(cfg.device)
         self.predictor = None
-        if any(_after_push(r) for r in (*train_set.records, *val_set.records)):
+        if any(r.pushes_seen_after for r in (*train_set.records, *val_set.records)):
             self.predictor = load_push_predictor(cfg.push_weights, cfg.device)
             if self.predictor.grid != self.grid:
                 raise ValueError(
@@ -260,19 +255,19 @@ class ObsTask:
 
     def _plan(self, recs: list[SceneRecord], rng: random.Random | None) -> SequencePlan:
         """Which views (and which push) a batch runs."""
-        pushed = self.predictor is not None and all(_after_push(r) for r in recs)
+        pushed = self.predictor is not None and all(r.pushes_seen_after for r in recs)
         if rng is None:
-            if not pushed:
-                return SequencePlan([list(range(min(r.num_views for r in recs)))] * len(recs))
-            first = [next(i for i, p in enumerate(r.pushes) if p.views_after) for r in recs]
-            n_after = min(r.pushes[i].num_views_after for r, i in zip(recs, first))
             pre = [list(range(min(r.num_views for r in recs)))] * len(recs)
+            if not pushed:
+                return SequencePlan(pre)
+            first = [r.pushes_seen_after[0] for r in recs]
+            n_after = min(r.pushes[i].num_views_after for r, i in zip(recs, first))
             return SequencePlan(pre, first, [list(range(n_after))] * len(recs))
         length = self.cfg.sequence
         if not pushed or length < 2 or rng.random() >= self.cfg.push_sequences:
             return SequencePlan([view_order(rng, r.num_views, length) for r in recs])
         n_pre = rng.randint(1, min(min(r.num_views for r in recs), length - 1))
-        chosen = [rng.choice([i for i, p in enumerate(r.pushes) if p.views_after]) for r in recs]
+        chosen = [rng.choice(r.pushes_seen_after) for r in recs]
         pre = [view_order(rng, r.num_views, n_pre) for r in recs]
         post = [
             view_order(rng, r.pushes[i].num_views_after, length - n_pre)
@@ -312,6 +307,7 @@ class ObsTask:
         """Mean metrics after 10 recursive updates, for the model and for classical fusion."""
         sums: dict[str, float] = {}
         dev = self.cfg.device
+        pushed = sum(bool(r.pushes_seen_after) for r in self.val_set)
         for r in self.val_set:
             learned = Belief.prior(self.grid, self.val_set.num_classes, 1, dev)
             classical = learned.clone()
@@ -322,15 +318,14 @@ class ObsTask:
             for name, b in (("cnabu", learned), ("classical", classical)):
                 for m, v in map_metrics(b.to("cpu"), _gt(r.gt_occupancy, r.gt_semantics)).items():
                     sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_set)
-            if self.predictor is not None and _after_push(r):
-                self._after_push_metrics(r, learned, sums)
+            if self.predictor is not None and r.pushes_seen_after:
+                self._after_push_metrics(r, learned, sums, pushed)
         return sums
 
-    def _after_push_metrics(self, r: SceneRecord, belief: Belief, sums: dict) -> None:
-        """Metrics (averaged over the scenes with views after a push) of the belief carried
+    def _after_push_metrics(self, r: SceneRecord, belief: Belief, sums: dict, n: int) -> None:
+        """Metrics (averaged over the `n` scenes with views after a push) of the belief carried
         across the scene's first such push, right after it and after those views."""
-        n = sum(_after_push(x) for x in self.val_set)
-        push = next(p for p in r.pushes if p.views_after)
+        push = r.pushes[r.pushes_seen_after[0]]
         gt = _gt(push.gt_occupancy_after, push.gt_semantics_after)
         belief = self._push(belief, [push])
         stages = [("after_push", belief)]

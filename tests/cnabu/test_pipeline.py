@@ -5,6 +5,7 @@ import math
 import random
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
@@ -22,6 +23,19 @@ def tiny_config(out, **overrides) -> GenerateConfig:
     """A small real data-generation job: val seeds, one worker, 160x120 frames."""
     base = dict(split="val", out=out, workers=1, max_tries=20, camera_width=160, camera_height=120)
     return GenerateConfig(**{**base, **overrides})
+
+
+def tiny_train(data, out, **overrides) -> TrainConfig:
+    """A small real training job on `data` (also its validation set): one epoch, width 8."""
+    base = dict(data=data, val=data, out=out, epochs=1, batch_size=2, width=8, threads=1)
+    return TrainConfig(**{**base, **overrides})
+
+
+def share_near(occupied: np.ndarray, gt: np.ndarray) -> float:
+    """Share of the cells any view saw occupied that lie on the ground truth grown by a cell."""
+    occ = torch.from_numpy(occupied.any(0))
+    grown = torch.nn.functional.max_pool3d(torch.from_numpy(gt).float()[None, None], 3, 1, 1)
+    return float((occ & (grown[0, 0] > 0)).sum() / occ.sum())
 
 
 @pytest.fixture(scope="module")
@@ -44,14 +58,7 @@ def test_generate_writes_shards_manifest_and_resumes(tiny_data):
     assert r.gt_occupancy.shape == (80, 40, 26) and r.ev_free.shape == (3, 80, 40, 26)
     assert r.gt_occupancy.any() and r.ev_occupied.any() and (r.ev_semantic >= 0).any()
     # Occupied evidence lies on (dilated) ground truth.
-    occ = torch.from_numpy(r.ev_occupied.any(0))
-    gt = (
-        torch.nn.functional.max_pool3d(
-            torch.from_numpy(r.gt_occupancy).float()[None, None], 3, 1, 1
-        )[0, 0]
-        > 0
-    )
-    assert float((occ & gt).sum() / occ.sum()) > 0.95
+    assert share_near(r.ev_occupied, r.gt_occupancy) > 0.95
     # A rerun finds all shards done; a different config is refused.
     mtime = (cfg.out / "shard_00000.h5").stat().st_mtime
     again = generate(cfg)
@@ -65,16 +72,7 @@ def test_generate_writes_shards_manifest_and_resumes(tiny_data):
 
 def test_train_resume_load_predict(tiny_data):
     root, cfg, _ = tiny_data
-    tcfg = TrainConfig(
-        data=cfg.out,
-        val=cfg.out,
-        out=root / "run",
-        epochs=1,
-        batch_size=2,
-        width=8,
-        sequence=2,
-        threads=1,
-    )
+    tcfg = tiny_train(cfg.out, root / "run", sequence=2)
     res = train(tcfg)
     assert len(res["history"]) == 1
     ck = load_checkpoint(root / "run" / "last.pt")
@@ -105,10 +103,9 @@ def test_view_order_runs_or_revisits():
 
 def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
     root, cfg, _ = tiny_data
-    base = dict(data=cfg.out, val=cfg.out, epochs=1, batch_size=2, width=8, threads=1)
     # sequences longer than the stored views revisit them; starts from the given weights
-    tuned = TrainConfig(
-        **base, out=root / "tuned", sequence=3 * cfg.views, init=tiny_checkpoint, anneal_epochs=0
+    tuned = tiny_train(
+        cfg.out, root / "tuned", sequence=3 * cfg.views, init=tiny_checkpoint, anneal_epochs=0
     )
     res = train(tuned)
     assert len(res["history"]) == 1 and math.isfinite(res["history"][0]["train_loss"])
@@ -120,7 +117,7 @@ def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
     diff = (after[key].float() - start[key].float()).abs()
     assert 0 < float(diff.max()) < 0.2
     with pytest.raises(ValueError, match="width"):
-        train(TrainConfig(**{**base, "width": 16}, out=root / "bad", init=tiny_checkpoint))
+        train(tiny_train(cfg.out, root / "bad", width=16, init=tiny_checkpoint))
     with pytest.raises(ValueError, match="select='loss': allowed 'val_loss', 'sem_miou'"):
         TrainConfig(select="loss").validate()
     with pytest.raises(ValueError, match="push_base='none': allowed 'rigid', 'prior'"):
@@ -131,18 +128,7 @@ def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
 def tiny_checkpoint(tiny_data):
     root, cfg, _ = tiny_data
     out = root / "ck"
-    train(
-        TrainConfig(
-            data=cfg.out,
-            val=cfg.out,
-            out=out,
-            epochs=1,
-            batch_size=2,
-            width=8,
-            sequence=2,
-            threads=1,
-        )
-    )
+    train(tiny_train(cfg.out, out, sequence=2))
     return out / "best.pt"
 
 
@@ -193,15 +179,12 @@ def test_push_data_train_predict(tiny_data, tmp_path):
     with pytest.raises(ValueError, match="another config"):
         generate(GenerateConfig(**{**cfg.__dict__, "pushes": 3}))
     res = train(
-        TrainConfig(
+        tiny_train(
+            cfg.out,
+            tmp_path / "run",
             model="push",
-            data=cfg.out,
-            val=cfg.out,
-            out=tmp_path / "run",
             epochs=2,
             batch_size=1,
-            width=8,
-            threads=1,
             select="sem_miou",
             patience=5,
         )
@@ -225,14 +208,9 @@ def test_views_after_a_push_see_the_scene_after_it(tiny_data):
     rec = SceneDataset(cfg.out).records[0]
     for p in rec.pushes:
         assert p.num_views_after == 2 and p.views_after.actions.shape == (2, 6)
-        occ = torch.from_numpy(p.views_after.occupied.any(0))
-        near = {}
-        for name, gt in (("after", p.gt_occupancy_after), ("before", rec.gt_occupancy)):
-            grown = torch.nn.functional.max_pool3d(
-                torch.from_numpy(gt).float()[None, None], 3, 1, 1
-            )
-            near[name] = float((occ & (grown[0, 0] > 0)).sum() / occ.sum())
-        assert near["after"] > 0.95 and near["after"] > near["before"]  # the moved scene
+        after = share_near(p.views_after.occupied, p.gt_occupancy_after)
+        before = share_near(p.views_after.occupied, rec.gt_occupancy)
+        assert after > 0.95 and after > before  # they see the moved scene
 
 
 def test_obs_training_runs_sequences_across_a_push(tiny_data, tmp_path):
@@ -240,17 +218,7 @@ def test_obs_training_runs_sequences_across_a_push(tiny_data, tmp_path):
 
     _, cfg, _ = tiny_data
     data = SceneDataset(cfg.out)
-    tcfg = TrainConfig(
-        data=cfg.out,
-        val=cfg.out,
-        out=tmp_path / "run",
-        epochs=1,
-        batch_size=2,
-        width=8,
-        sequence=5,
-        push_sequences=1.0,
-        threads=1,
-    )
+    tcfg = tiny_train(cfg.out, tmp_path / "run", sequence=5, push_sequences=1.0)
     task = ObsTask(tcfg, data, data)
     assert task.predictor is not None  # the shipped push model carries sequences across
     plan = task._plan(data.records, random.Random(0))
