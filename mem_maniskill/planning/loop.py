@@ -250,7 +250,7 @@ class _Episode:
             from mem_maniskill.planning.rl_views import RLViews  # SB3 only where needed
 
             path = cfg.policy_path(method.policy == "privileged")
-            self.views = RLViews(shelf, self.grid, path, repeats=cfg.repeats)
+            self.views = RLViews(shelf, self.grid, path, repeats=cfg.repeats, seed=seed)
             view_policy = self.views.view_for
         predictor: PushPredictor | None = None
         self.sampler: PushSampler | None = None

@@ -45,8 +45,12 @@ class RLViews:
         obs: NBVObsConfig | None = None,
         space: ViewSpace | None = None,
         repeats: RepeatAvoidance | None = None,
+        seed: int = 0,
     ):
+        """`seed`: the episode's; the samples of its k-th view come from a stream seeded by
+        (seed, k), so extra queries (VIG_push on predicted beliefs) never change later views."""
         self.shelf, self.grid = shelf, grid
+        self.seed = seed
         self.repeats = repeats or RepeatAvoidance()
         self.repeats.validate("repeats.")
         self.executed: list[ViewCandidate] = []
@@ -63,13 +67,17 @@ class RLViews:
     def action(self, belief: Belief) -> torch.Tensor:
         """The policy's action [6] on a belief (batch index 0): the deterministic one, or
         with `RepeatAvoidance` on and that one a repeat, the first sample that is not."""
-        return self._first(self._observe(belief))
+        return self._first(self._observe(belief), self._stream())
 
-    def _first(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+    def _stream(self) -> torch.Generator:
+        """The sample stream of the next view: seeded by the episode seed and the step."""
+        return torch.Generator().manual_seed(self.seed * 1000 + len(self.executed))
+
+    def _first(self, obs: dict[str, torch.Tensor], stream: torch.Generator) -> torch.Tensor:
         action = self.policy.act(obs)[0]
         if self.repeats.policy_samples == 0 or not self._repeat(action[None])[0]:
             return action
-        drawn = self.policy.draws(obs, self.repeats.policy_samples)
+        drawn = self.policy.draws(obs, self.repeats.policy_samples, stream)
         fresh = torch.nonzero(~self._repeat(drawn)).flatten()
         return drawn[int(fresh[0])] if len(fresh) else action
 
@@ -84,14 +92,14 @@ class RLViews:
         return p[0], t[0]
 
     def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
-        obs = self._observe(belief)
-        action = self._first(obs)
+        obs, stream = self._observe(belief), self._stream()
+        action = self._first(obs, stream)
         while True:
             p, t = self.space.to_world(action[None], self.shelf)
             cand = ViewCandidate(p[0], t[0])
             self._actions[id(cand)] = action
             yield cand
-            action = self.policy.sample(obs)[0]
+            action = self.policy.sample(obs, stream)[0]
 
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
         """Record an executed view: its height map and action enter the history."""

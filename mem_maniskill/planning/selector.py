@@ -7,7 +7,8 @@ executes the proposed view when VIG_nbv * Delta_view > VIG_push for every push, 
 best push (whose predicted belief becomes the map). Both gains are the same maximum under
 the same ray-casting config, so they are comparable. With a view policy (RL-CNABU-Push),
 both gains are instead the VIG of the view the policy picks on the current / predicted
-belief (paper Sec. III-D).
+belief (paper Sec. III-D); `SelectorConfig(gains="fixed")` scores them with the fixed set
+there too (the policy still proposes the view), a measured alternative to the paper's rule.
 
 The candidates are scored as one batch: one push-CNABU pass for all, and VIG of all
 candidates x fixed views over rays cast once (`ViewGains`). `SelectorConfig(batched=False)`
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal, get_args
 
 import torch
 
@@ -38,6 +40,9 @@ from mem_maniskill.planning.vig import (
     vig,
 )
 
+GainViews = Literal["policy", "fixed"]
+GAIN_VIEWS: tuple[str, ...] = get_args(GainViews)
+
 
 def _selector_vig() -> VIGConfig:
     return VIGConfig(stride=16)
@@ -53,6 +58,10 @@ class SelectorConfig:
     """Ray casting of VIG_nbv and VIG_push (coarser than view ranking: one pass per push)."""
     push_candidates: int = 3
     """Feasible push candidates evaluated per step."""
+    gains: GainViews = "policy"
+    """With a view policy (RL-CNABU-Push): "policy", VIG_nbv and VIG_push are the gains of the
+    policy's view on the current and the predicted belief (paper); "fixed", both are the best
+    fixed-set view's, as in the POMDP methods. Without a policy the fixed set is used."""
     batched: bool = True
     """Predict and score all candidates at once (rays of the fixed views cast once); False:
     one candidate at a time with dense visibility maps, the reference (`mem bench plan`)."""
@@ -62,6 +71,8 @@ class SelectorConfig:
             raise ValueError(f"delta_view={self.delta_view}: must be > 0")
         if self.push_candidates < 1:
             raise ValueError(f"push_candidates={self.push_candidates}: must be >= 1")
+        if self.gains not in GAIN_VIEWS:
+            raise ValueError(f"gains={self.gains!r}: allowed {', '.join(GAIN_VIEWS)}")
 
 
 @dataclass
@@ -93,16 +104,16 @@ class ActionSelector:
         weight: VoxelWeight = "entropy",
     ):
         """`weight`: the VIG's per-voxel weight (`vig.gain_inputs`), the same for both gains."""
-        self.view_policy = view_policy
-        self.weight = weight
         self.cfg = config or SelectorConfig()
         self.cfg.validate()
+        self.view_policy = view_policy if self.cfg.gains == "policy" else None
+        self.weight = weight
         self.shelf, self.grid = shelf, grid
         self.predictor = predictor
         self.push_config = push_config
         self.poses = look_at_pose(*fixed_views(shelf)).to(device)
         self._fixed_gains: ViewGains | None = None
-        if self.cfg.batched and predictor is not None and view_policy is None:
+        if self.cfg.batched and predictor is not None and self.view_policy is None:
             self._gains()  # pushing POMDP methods: cast before any step, outside its timing
 
     def view_gain(self, belief: Belief, position: torch.Tensor, target: torch.Tensor) -> float:

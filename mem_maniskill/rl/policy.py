@@ -113,18 +113,30 @@ class NBVPolicy:
         return policy.actor(batch, deterministic=True).clamp(-1, 1).cpu()
 
     @torch.no_grad()
-    def sample(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Actions [B, 6] sampled from the actor's squashed Gaussian."""
-        policy = self.model.policy
-        batch = {k: v.to(policy.device) for k, v in obs.items()}
-        return policy.actor(batch, deterministic=False).clamp(-1, 1).cpu()
+    def sample(
+        self, obs: dict[str, torch.Tensor], generator: torch.Generator | None = None
+    ) -> torch.Tensor:
+        """Actions [B, 6] sampled from the actor's squashed Gaussian (from `generator`'s
+        stream when given, else torch's global one)."""
+        batch = {k: v.to(self.model.policy.device) for k, v in obs.items()}
+        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(batch)
+        return _squashed(mean, log_std, generator)
 
     @torch.no_grad()
-    def draws(self, obs: dict[str, torch.Tensor], n: int) -> torch.Tensor:
+    def draws(
+        self, obs: dict[str, torch.Tensor], n: int, generator: torch.Generator | None = None
+    ) -> torch.Tensor:
         """n actions [n, 6] sampled from the actor's squashed Gaussian on one observation
         (batch of one): the networks run once, the distribution is sampled n times."""
-        actor = self.model.policy.actor
         batch = {k: v[:1].to(self.model.policy.device) for k, v in obs.items()}
-        mean, log_std, _ = actor.get_action_dist_params(batch)
-        dist = actor.action_dist.proba_distribution(mean.expand(n, -1), log_std.expand(n, -1))
-        return dist.sample().clamp(-1, 1).cpu()
+        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(batch)
+        return _squashed(mean.expand(n, -1), log_std.expand(n, -1), generator)
+
+
+def _squashed(
+    mean: torch.Tensor, log_std: torch.Tensor, generator: torch.Generator | None
+) -> torch.Tensor:
+    """tanh(mean + std * eps), eps ~ N(0, 1): SB3's squashed diagonal Gaussian, on CPU."""
+    mean, std = mean.cpu(), log_std.exp().cpu()
+    eps = torch.randn(mean.shape, generator=generator, dtype=mean.dtype)
+    return torch.tanh(mean + std * eps).clamp(-1, 1)

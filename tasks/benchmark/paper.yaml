@@ -25,6 +25,7 @@ episode:
   completion: 0.99        # no more pushes once 99 % of the map is certain (paper: 95 % -> 99 %)
   selector:
     delta_view: 2.0       # Delta_view: a push must promise this times the next-best view's gain
+    gains: policy         # RL-CNABU-Push: both gains from the policy's views (paper); fixed: the fixed set's best
   informed:
     certain_threshold: 0.1   # semantic-uncertainty threshold of the push targets
     max_targets: 5           # at most 5 push targets

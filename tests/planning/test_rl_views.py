@@ -42,9 +42,29 @@ def test_the_policy_leaves_a_view_it_has_executed():
     rule = avoid.repeats
     again = plain.view_for(belief)
     assert rule.repeats(again[0][None], again[1][None], plain.executed).all()  # the same view
-    torch.manual_seed(0)
     moved = avoid.view_for(belief)
     assert not rule.repeats(moved[0][None], moved[1][None], avoid.executed).any()
+
+
+def test_the_draws_of_a_step_are_seeded_by_the_episode_and_the_step():
+    """The k-th view's samples come from a stream of (seed, k): the same episode draws the
+    same views whatever else ran in between (VIG_push queries, other episodes in the process);
+    another seed draws others."""
+    from mem_maniskill.planning.rl_views import RLViews
+
+    belief = Belief.prior(GRID, NUM_CLASSES)
+
+    def second_view(seed: int, queries: int) -> torch.Tensor:
+        views = RLViews(SHELF, GRID, DEFAULT_POLICY, seed=seed)
+        views.executed.append(ViewCandidate(*views.view_for(belief)))  # the next one repeats it
+        for _ in range(queries):
+            views.view_for(belief)  # as the selector queries predicted beliefs
+        torch.rand(5)  # unrelated use of the global stream
+        return next(views.candidates(belief, set())).position
+
+    first = second_view(3, 0)
+    assert torch.equal(first, second_view(3, 4))
+    assert not torch.equal(first, second_view(4, 0))
 
 
 def test_the_fixed_set_ranking_puts_non_repeats_first():

@@ -111,3 +111,26 @@ def test_view_policy_gain_is_the_proposed_views(mapped):
     assert own > 0
     assert sel.best_view_gain(belief, 1.25) == 1.25 and len(asked) == 1
     assert sel.best_view_gain(belief) == pytest.approx(own) and len(asked) == 2
+
+
+def test_fixed_set_gains_ignore_the_view_policy(mapped):
+    """`gains="fixed"`: with a view policy, VIG_nbv is still the best fixed-set view's gain (the
+    POMDP rule), never the proposed view's; an unknown rule is refused before any work."""
+    u, grid, belief = mapped
+    shelf = u.task_config.shelf
+    positions, targets = fixed_views(shelf)
+    plain = ActionSelector(shelf, grid, None, u.push_config)
+    gains = plain.fixed_view_gains(belief)[0]
+    worst = int(gains.argmin())
+    asked = []
+
+    def policy(b):
+        asked.append(1)
+        return positions[worst], targets[worst]
+
+    fixed = ActionSelector(shelf, grid, None, u.push_config, SelectorConfig(gains="fixed"), policy)
+    assert fixed.best_view_gain(belief, 1.25) == pytest.approx(float(gains.max()))
+    assert fixed.best_view_gain(belief) > 2 * fixed.view_gain(belief, *policy(belief))
+    assert len(asked) == 1  # only the explicit query above: the selector never asked
+    with pytest.raises(ValueError, match="gains='best'"):
+        SelectorConfig(gains="best").validate()

@@ -147,6 +147,8 @@ def test_shipped_policy_loads_and_acts_deterministically(privileged):
 
 
 def test_draws_sample_the_actor_distribution_with_one_forward_pass():
+    """`draws` (one network pass, n samples, an optional seeded stream) samples SB3's own
+    squashed Gaussian: the same moments as the actor's stochastic forward pass."""
     from mem_maniskill.planning.loop import EpisodeConfig
 
     policy = NBVPolicy(load_sac(EpisodeConfig().policy_path(False)))
@@ -155,7 +157,9 @@ def test_draws_sample_the_actor_distribution_with_one_forward_pass():
     batch = {k: torch.as_tensor(v)[None] for k, v in space.sample().items()}
     torch.manual_seed(0)
     drawn = policy.draws(batch, 2000)
-    one_by_one = torch.cat([policy.sample(batch) for _ in range(300)])
+    actor = policy.model.policy.actor
+    with torch.no_grad():
+        one_by_one = torch.cat([actor(batch, deterministic=False) for _ in range(300)])
     assert drawn.shape == (2000, 6) and float(drawn.abs().max()) <= 1
     # Same distribution: means and spreads within 4 standard errors of each other.
     s1, s2 = drawn.std(0), one_by_one.std(0)
@@ -164,3 +168,7 @@ def test_draws_sample_the_actor_distribution_with_one_forward_pass():
     std_se = (s1**2 / 4000 + s2**2 / 600).sqrt()
     assert bool(((s1 - s2).abs() < 4 * std_se).all())
     assert float(s1.min()) > 0.01  # not the deterministic action
+    same = [policy.draws(batch, 8, torch.Generator().manual_seed(7)) for _ in range(2)]
+    assert torch.equal(*same) and not torch.equal(same[0], policy.draws(batch, 8))
+    one = [policy.sample(batch, torch.Generator().manual_seed(7)) for _ in range(2)]
+    assert torch.equal(*one) and one[0].shape == (1, 6)
