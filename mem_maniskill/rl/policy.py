@@ -105,12 +105,13 @@ class NBVPolicy:
         self.model = model
         self.model.policy.set_training_mode(False)
 
+    def _batch(self, obs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return {k: v.to(self.model.policy.device) for k, v in obs.items()}
+
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """Deterministic actions [B, 6] in [-1, 1] (the squashed mean of the actor)."""
-        policy = self.model.policy
-        batch = {k: v.to(policy.device) for k, v in obs.items()}
-        return policy.actor(batch, deterministic=True).clamp(-1, 1).cpu()
+        return self.model.policy.actor(self._batch(obs), deterministic=True).clamp(-1, 1).cpu()
 
     @torch.no_grad()
     def sample(
@@ -118,8 +119,7 @@ class NBVPolicy:
     ) -> torch.Tensor:
         """Actions [B, 6] sampled from the actor's squashed Gaussian (from `generator`'s
         stream when given, else torch's global one)."""
-        batch = {k: v.to(self.model.policy.device) for k, v in obs.items()}
-        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(batch)
+        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(self._batch(obs))
         return _squashed(mean, log_std, generator)
 
     @torch.no_grad()
@@ -128,8 +128,8 @@ class NBVPolicy:
     ) -> torch.Tensor:
         """n actions [n, 6] sampled from the actor's squashed Gaussian on one observation
         (batch of one): the networks run once, the distribution is sampled n times."""
-        batch = {k: v[:1].to(self.model.policy.device) for k, v in obs.items()}
-        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(batch)
+        first = self._batch({k: v[:1] for k, v in obs.items()})
+        mean, log_std, _ = self.model.policy.actor.get_action_dist_params(first)
         return _squashed(mean.expand(n, -1), log_std.expand(n, -1), generator)
 
 

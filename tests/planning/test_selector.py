@@ -128,9 +128,11 @@ def test_fixed_set_gains_ignore_the_view_policy(mapped):
         asked.append(1)
         return positions[worst], targets[worst]
 
+    own = plain.view_gain(belief, positions[worst], targets[worst])
+    assert 2 * own < float(gains.max())  # the two rules give different gains here
     fixed = ActionSelector(shelf, grid, None, u.push_config, SelectorConfig(gains="fixed"), policy)
-    assert fixed.best_view_gain(belief, 1.25) == pytest.approx(float(gains.max()))
-    assert fixed.best_view_gain(belief) > 2 * fixed.view_gain(belief, *policy(belief))
-    assert len(asked) == 1  # only the explicit query above: the selector never asked
+    assert fixed.best_view_gain(belief, own) == pytest.approx(float(gains.max()))
+    assert fixed.best_view_gain(belief) == pytest.approx(float(gains.max()))
+    assert not asked  # the selector never queried the policy
     with pytest.raises(ValueError, match="gains='best'"):
         SelectorConfig(gains="best").validate()
