@@ -167,7 +167,9 @@ def test_draws_sample_the_actor_distribution_with_one_forward_pass():
     assert bool(((drawn.mean(0) - one_by_one.mean(0)).abs() < 4 * mean_se).all())
     std_se = (s1**2 / 4000 + s2**2 / 600).sqrt()
     assert bool(((s1 - s2).abs() < 4 * std_se).all())
-    assert float(s1.min()) > 0.01  # not the deterministic action
+    # Not the deterministic action (a dimension whose mean lies far past the tanh's bound
+    # has almost no spread left in [-1, 1]; the others do).
+    assert float(s1.max()) > 0.01
     same = [policy.draws(batch, 8, torch.Generator().manual_seed(7)) for _ in range(2)]
     assert torch.equal(*same) and not torch.equal(same[0], policy.draws(batch, 8))
     one = [policy.sample(batch, torch.Generator().manual_seed(7)) for _ in range(2)]
