@@ -167,8 +167,10 @@ def test_draws_sample_the_actor_distribution_with_one_forward_pass():
     assert bool(((drawn.mean(0) - one_by_one.mean(0)).abs() < 4 * mean_se).all())
     std_se = (s1**2 / 4000 + s2**2 / 600).sqrt()
     assert bool(((s1 - s2).abs() < 4 * std_se).all())
-    # Not the deterministic action (a dimension whose mean lies far past the tanh's bound
-    # has almost no spread left in [-1, 1]; the others do).
+    # Not the deterministic action: every draw differs from it, and the draws spread. (A
+    # dimension whose mean lies far past the tanh's bound has almost no spread left in
+    # [-1, 1], so the spread is asked of the distribution, not of every dimension.)
+    assert bool((drawn != policy.act(batch)).any(dim=1).all())
     assert float(s1.max()) > 0.01
     same = [policy.draws(batch, 8, torch.Generator().manual_seed(7)) for _ in range(2)]
     assert torch.equal(*same) and not torch.equal(same[0], policy.draws(batch, 8))
