@@ -22,6 +22,8 @@ DATA_FILES = [
     "tasks/benchmark/paper.yaml",
     "tasks/benchmark/quick.yaml",
     "tasks/benchmark/paper_values.yaml",
+    "tasks/benchmark/informed_25.yaml",
+    "assets/shapes/cylinder.obj",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",
     "assets/weights/cnabu_obs_push.pt",

@@ -41,6 +41,7 @@ from mem_maniskill.envs.ur5 import PUSH_TIP
 from mem_maniskill.geometry.push import (
     PushConfig,
     entry_headings,
+    outside_point,
     swept_volume,
     tool_rotation,
     validate_push,
@@ -48,8 +49,9 @@ from mem_maniskill.geometry.push import (
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.swept import SweptVolume
 
-PUSH_MECHANICS = 2
-"""Version of the push mechanics (2: angled entries, contact is physics, 6 cm tool height);
+PUSH_MECHANICS = 3
+"""Version of the push mechanics (2: angled entries, contact is physics, 6 cm tool height;
+3: cans collide as convex prisms, `shelf_scene.CYLINDER_MESH`);
 datasets of pushes record it so that pushes of different mechanics are never mixed."""
 
 
@@ -105,11 +107,9 @@ def _tool_path(
     """The tool enters along its axis from `approach_offset` in front of the shelf, and
     leaves backwards along it after backing off the stroke."""
     z = shelf.board_z + cfg.tool_height
-    axis = torch.tensor([math.cos(yaw), math.sin(yaw)])
-    front = shelf.front_y - cfg.approach_offset
 
-    def outside(p: torch.Tensor) -> torch.Tensor:  # back along the axis to y = front
-        return p - axis * max(0.0, float(p[1]) - front) / float(axis[1])
+    def outside(p: torch.Tensor) -> torch.Tensor:  # back along the axis to the approach line
+        return torch.as_tensor(outside_point(p, yaw, cfg, shelf), dtype=p.dtype)
 
     d = (end - start) / (end - start).norm()
     back = end - cfg.back_off * d

@@ -21,11 +21,17 @@ from sapien.physx import PhysxMaterial
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement
+from mem_maniskill.resources import asset_path
 
 WOOD = (0.62, 0.47, 0.32)
 PEDESTAL = (0.35, 0.35, 0.38)
 # SAPIEN builds cylinders along local x; this rotation stands them along z.
 _X_TO_Z = sapien.Pose(q=[np.cos(np.pi / 4), 0.0, -np.sin(np.pi / 4), 0.0])
+CYLINDER_MESH = asset_path("shapes", "cylinder.obj")
+"""Collision shape of every cylinder part: a unit 32-sided prism along z, scaled per part.
+SAPIEN's own cylinder collision shape crashes the process (a segfault inside its contact
+code) for some scenes where a can rests against a box, so cans collide as PhysX convex
+meshes; they are drawn as true cylinders."""
 
 
 @dataclass(frozen=True)
@@ -166,8 +172,12 @@ class ShelfSceneBuilder(SceneBuilder):
                 b.add_box_visual(offset, half, material=color)
             else:
                 r, hl = part.size[0] / 2, part.size[2] / 2
-                b.add_cylinder_collision(
-                    offset * _X_TO_Z, r, hl, material=self.material, density=cls.density
+                b.add_convex_collision_from_file(
+                    str(CYLINDER_MESH),
+                    offset,
+                    [r, r, hl],
+                    material=self.material,
+                    density=cls.density,
                 )
                 b.add_cylinder_visual(offset * _X_TO_Z, r, hl, material=color)
 

@@ -218,3 +218,46 @@ def test_contact_material_and_fail_thresholds_come_from_the_task_config():
         assert not u.object_events()[1].any()
     finally:
         env.close()
+
+
+CAN_AGAINST_BOX = (  # val scene 100014's gelatin box and soup can near the right wall
+    Placement(
+        3,
+        0.28796714645,
+        1.03835304513,
+        -2.88565629224,
+        (1.04037642741, 0.93618429953, 0.99914025513),
+    ),
+    Placement(
+        6,
+        0.35626769520,
+        0.97962456881,
+        -1.34573308551,
+        (0.85798609118, 0.93084580930, 0.97009299072),
+    ),
+)
+
+
+def test_a_can_against_a_box_settles_and_collides_as_a_convex_prism():
+    """SAPIEN's primitive cylinder collision segfaults the process on this contact; the cans
+    collide as convex meshes (a child process, so that a crash fails the test, not pytest)."""
+    import subprocess
+    import sys
+
+    code = f"""
+import torch
+from sapien.physx import PhysxCollisionShapeConvexMesh, PhysxRigidDynamicComponent
+from mem_maniskill.envs.layout import Placement
+from mem_maniskill.envs.shelf_env import make_shelf_env
+env = make_shelf_env(obs_mode="none")
+env.reset(seed=0, options={{"layout": {list(CAN_AGAINST_BOX)!r}, "reconfigure": True}})
+u = env.unwrapped
+body = u.shelf_scene.objects[1]._objs[0].find_component_by_type(PhysxRigidDynamicComponent)
+(shape,) = body.get_collision_shapes()
+assert isinstance(shape, PhysxCollisionShapeConvexMesh), type(shape)
+z = u.object_primitives()["pose"][:2, 2, 2]  # the objects' up axes stay up
+assert bool((z > 0.99).all()), z
+print("settled")
+"""
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0 and "settled" in done.stdout, done.stderr[-2000:]
