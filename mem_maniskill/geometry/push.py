@@ -195,3 +195,34 @@ def entry_headings(direction: torch.Tensor, cfg: PushConfig) -> list[float]:
         step = min(cfg.entry_step_deg, abs(90.0 - out[-1]))
         out.append(out[-1] + math.copysign(step, 90.0 - out[-1]))
     return [math.radians(d) for d in out]
+
+
+def outside_point(p, yaw: float, cfg: PushConfig, shelf: ShelfGeometry) -> np.ndarray:
+    """Where the tool's straight line in at `yaw` through the point `p` (x, y) crosses
+    `approach_offset` in front of the shelf: the pre-approach point of a push from `p`."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    q = np.asarray([float(v) for v in p], dtype=np.float64)
+    front = shelf.front_y - cfg.approach_offset
+    return q - a * max(0.0, q[1] - front) / a[1]
+
+
+def approach_corridors(
+    start, end, yaw: float, roll: int, cfg: PushConfig, shelf: ShelfGeometry
+) -> tuple[np.ndarray, np.ndarray]:
+    """[4, 2] counter-clockwise corners (x, y) of what the gripper body (at `yaw`, `roll`)
+    sweeps on its way in (from the pre-approach point to `start`) and on its way out (from
+    backing off the stroke's end back out along its axis): the paths on which a push
+    should touch nothing (`planning.pushes.approach_clear`)."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    left = np.array([-a[1], a[0]])
+    r, lf = cfg.body_across(roll)
+    s, e = (np.asarray([float(v) for v in p], dtype=np.float64) for p in (start, end))
+    d = (e - s) / max(np.linalg.norm(e - s), 1e-9)
+    back = e - cfg.back_off * d
+
+    def corridor(inner: np.ndarray) -> np.ndarray:
+        outer = outside_point(inner, yaw, cfg, shelf)
+        lo, hi = outer - cfg.tool_back * a, inner + cfg.tool_ahead * a
+        return np.array([lo + r * left, hi + r * left, hi + lf * left, lo + lf * left])
+
+    return corridor(s), corridor(back)

@@ -37,6 +37,7 @@ from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.post_push import POST_PUSH_BELIEFS, PostPushBelief, PostPushGate
+from mem_maniskill.planning.approach import ApproachConfig, approach_clear
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import (
     POMDPViews,
@@ -137,6 +138,11 @@ class EpisodeConfig:
     (candidates are scored as under "gated")."""
     post_push_gate: PostPushGate = field(default_factory=PostPushGate)
     """The gated post-push belief (`mapping.post_push.gated_belief`)."""
+    post_push_look: bool = False
+    """After an executed push, fuse the wrist camera's frame where the arm leaves the shelf
+    (in front of it at the tool's height, looking in along the push's entry axis), as part
+    of the push action: the robot sees the pushed region on its way out. The candidates are
+    scored without it."""
     post_push_forget: float | None = None
     """After an executed push, the map's columns whose P(changed) (push CNABU) exceeds this
     return to the uniform prior, so that the next views write them fresh instead of arguing
@@ -160,6 +166,9 @@ class EpisodeConfig:
     "entropy" of the expected occupancy (the paper's), or "information", what one more
     observation tells about the voxel's Beta belief (falls with evidence; `vig.gain_inputs`)."""
     selector: SelectorConfig = field(default_factory=SelectorConfig)
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    """Push candidates whose ways in and out cross the map's objects are not proposed
+    (`planning.approach`)."""
     random_push: RandomPushConfig = field(default_factory=RandomPushConfig)
     informed: InformedPushConfig = field(default_factory=InformedPushConfig)
     completion: float = 0.99
@@ -202,6 +211,7 @@ class EpisodeConfig:
         self.view_vig.validate("view_vig.")
         self.repeats.validate("repeats.")
         self.selector.validate()
+        self.approach.validate()
         self.random_push.validate()
         self.informed.validate()
 
@@ -354,11 +364,18 @@ class _Episode:
         return None, tries
 
     def sample_pushes(self) -> list[Push]:
-        def feasible(pushes: list[Push]) -> list[bool]:
+        def physical(pushes: list[Push]) -> list[bool]:
             args = ([p.start for p in pushes], [p.direction for p in pushes])
             if self.cfg.selector.batched:  # IK and collision checks of all as one batch
                 return self.u.pushes_feasible(*args, [p.length for p in pushes])
             return [self.u.push_feasible(p.start, p.direction, p.length) for p in pushes]
+
+        def feasible(pushes: list[Push]) -> list[bool]:
+            shelf, push = self.u.task_config.shelf, self.u.push_config
+            clear = approach_clear(self.belief, self.grid, pushes, push, shelf, self.cfg.approach)
+            keep = [p for p, c in zip(pushes, clear) if c]
+            ok = iter(physical(keep) if keep else [])
+            return [c and next(ok) for c in clear]
 
         return self.sampler.sample(self.belief, self.cfg.selector.push_candidates, feasible)
 
@@ -406,7 +423,8 @@ class _Episode:
 
     def execute_push(self, option: PushOption, on_waypoint) -> PushEvents:
         """Phase 2 of a push: execute it physically; its post-push belief becomes the map (the
-        predicted one, or the oracle's: the map moved by the true object motions)."""
+        predicted one, or the oracle's: the map moved by the true object motions), and with
+        `post_push_look` the frame on the way out updates it."""
         p = option.push
         parts = scene_parts(self.u) if self.post_push == "oracle" else None
         res = self.u.execute_push(
@@ -419,6 +437,9 @@ class _Episode:
             self.belief = option.belief.with_columns_forgotten(option.p_changed > forget)
         else:
             self.belief = option.belief
+        if self.cfg.post_push_look:
+            evidence = self.u.observe(self.grid, self.fusion, self.cfg.device)
+            self.belief = self.updater.update(self.belief, evidence)
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved

@@ -5,8 +5,8 @@ The random sampler draws start points on the frontier of confidently occupied ce
 cells next to them at the pusher's height), points each push at the nearest occupied cell
 with a little jitter, keeps directions within the paper's fan (`FAN_DEG`: none toward the
 robot), draws the length uniformly, and keeps the first candidates that the feasibility check
-(IK + collision against the shelf, e.g. `MEMShelfEnv.plan_push`) accepts. The way in is not
-required to be free: the gripper enters at an angle and what it brushes is physics.
+(IK + collision against the shelf, e.g. `MEMShelfEnv.plan_push`) accepts. The mapping loop's
+check also asks the map for a clear way in and out (`planning.approach`).
 """
 
 from __future__ import annotations

@@ -44,6 +44,9 @@ def test_shipped_suites():
     )  # fmt: skip
     assert (len(quick.seeds), quick.trials, quick.budget) == (6, 1, 20)
     assert len(quick.episodes()) == 24 and len(paper.episodes()) == 3 * 25 * len(paper.methods)
+    pays = EvalPlanningConfig(suite="tasks/benchmark/informed_25.yaml").resolve()
+    assert list(pays.seeds) == list(paper.seeds) and (pays.trials, pays.budget) == (1, 40)
+    assert pays.methods == ("pomdp-cnabu-view", "pomdp-cnabu-informed") and pays.hard_scenes
 
 
 def test_paper_values_transcribe_tables_one_and_two():

@@ -14,6 +14,7 @@ from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.post_push import PostPushGate
+from mem_maniskill.planning.approach import ApproachConfig
 from mem_maniskill.planning.loop import (
     METHODS,
     EpisodeConfig,
@@ -128,6 +129,20 @@ def test_post_push_beliefs_gated_and_oracle(shelf_env):
     assert oracle.steps[k].occ_miou > log.steps[k].occ_miou
 
 
+def test_a_look_on_the_way_out_updates_the_map_after_the_push(shelf_env):
+    """`post_push_look`: the same push (candidates are scored without the look), then the
+    frame where the arm leaves the shelf is fused into the post-push map."""
+    gated = replace(_fast(delta_view=1e-6, push_candidates=2), post_push_belief="gated")
+    log, _, after = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", gated)
+    look = replace(gated, post_push_look=True)
+    seen, before, after_look = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", look)
+    k = [s.kind for s in log.steps].index("push")
+    assert seen.steps[k].push == log.steps[k].push
+    assert seen.steps[k].certainty > log.steps[k].certainty + 1e-3
+    change = (after_look.occupancy_prob() - after.occupancy_prob()).abs()
+    assert float(change.amax()) > 0.3  # the frame's evidence, not the network's drift
+
+
 def test_two_step_value_adds_the_best_second_view():
     shelf = ShelfGeometry()
     grid = GridSpec.preset("coarse", shelf.interior_min)
@@ -173,6 +188,8 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(post_push_belief="true").validate()
     with pytest.raises(ValueError, match=r"post_push_gate.soften=1.5: allowed \[0, 1\]"):
         EpisodeConfig(post_push_gate=PostPushGate(soften=1.5)).validate()
+    with pytest.raises(ValueError, match="approach.max_cells=-1"):
+        EpisodeConfig(approach=ApproachConfig(max_cells=-1)).validate()
     assert METHODS["pomdp-cnabu-push-oracle"].post_push_oracle
     assert not any(m.post_push_oracle for n, m in METHODS.items() if "oracle" not in n)
     with pytest.raises(ValueError, match="vig_weight='gini': allowed entropy, information"):

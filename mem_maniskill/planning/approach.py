@@ -1,0 +1,91 @@
+"""A push's way in and out, checked against the map: only the stroke should touch anything.
+
+The gripper enters the shelf in a straight line from in front of it to the push's start and
+leaves the same way after backing off the stroke (`geometry.push.approach_corridors`); what
+its body brushes on those paths is physics, and it is what no post-push prediction expects:
+on the way in it shoves the front objects sideways before the stroke begins. With `check`
+on, a candidate whose corridors cross more than a few of the map's object cells (a column
+whose highest expected occupancy is above `occupied` and whose label is not background) is
+not proposed. The check reads the robot's own map only; the stroke's own swept cells do not
+count. It is off by default: the pushes it leaves move far less and knock nothing over, but
+they reveal too little for the paper's selector to choose them (docs/results/).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+from mem_maniskill.geometry.push import PushConfig, approach_corridors, entry_headings
+from mem_maniskill.geometry.shelf import ShelfGeometry
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import inside_polygon
+from mem_maniskill.planning.pushes import Push
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Which push candidates' ways in and out are clear enough (`approach_clear`)."""
+
+    check: bool = False
+    """True: candidates whose corridors cross the map's objects are not proposed. False (the
+    paper's pushes): every candidate's way in and out counts as clear, and what the arm
+    brushes on them is physics."""
+    occupied: float = 0.5
+    """A column is an object's when its highest expected occupancy exceeds this."""
+    max_cells: int = 3
+    """Object cells the corridors may cross: the map's fuzzy edges, not an object."""
+    pad: float = 0.0
+    """The corridors grown by this much on every side (m)."""
+
+    def validate(self, prefix: str = "approach.") -> None:
+        if not 0.0 < self.occupied < 1.0:
+            raise ValueError(f"{prefix}occupied={self.occupied}: allowed (0, 1)")
+        if self.max_cells < 0:
+            raise ValueError(f"{prefix}max_cells={self.max_cells}: must be >= 0")
+        if not 0.0 <= self.pad <= 0.1:
+            raise ValueError(f"{prefix}pad={self.pad}: allowed [0, 0.1] m")
+
+
+def object_columns(belief: Belief, occupied: float) -> torch.Tensor:
+    """[X, Y] bool: the columns of batch element 0 the map holds an object in."""
+    p = belief.occupancy_prob()[0].amax(dim=-1)
+    return (p > occupied) & (belief.semantic_map()[0] != 0)
+
+
+def approach_clear(
+    belief: Belief,
+    grid: GridSpec,
+    pushes: list[Push],
+    push_config: PushConfig,
+    shelf: ShelfGeometry,
+    cfg: ApproachConfig,
+) -> list[bool]:
+    """Whether each push's corridors in and out (at its first entry heading, roll 0) cross at
+    most `cfg.max_cells` of the map's object columns outside the stroke's own path."""
+    if not cfg.check or not pushes:
+        return [True] * len(pushes)
+    objects = object_columns(belief, cfg.occupied).cpu()
+    centres = grid.centers()[:, :, 0, :2]
+    out = []
+    for p in pushes:
+        yaw = entry_headings(torch.tensor(p.direction), push_config)[0]
+        entry, leave = approach_corridors(p.start, p.end, yaw, 0, push_config, shelf)
+        crossed = inside_polygon(centres, entry, cfg.pad) | inside_polygon(centres, leave, cfg.pad)
+        stroke = _stroke_cells(p, push_config, centres)
+        out.append(int((crossed & objects & ~stroke).sum()) <= cfg.max_cells)
+    return out
+
+
+def _stroke_cells(p: Push, push_config: PushConfig, centres: torch.Tensor) -> torch.Tensor:
+    """[X, Y] bool: the cells within half the tool's width of the stroke's line, from its
+    start to its end plus the finger tips: the object the push is for lies there."""
+    s = torch.tensor(p.start, dtype=torch.float32)
+    d = torch.tensor(p.direction, dtype=torch.float32)
+    rel = centres - s
+    along = rel @ d
+    side = (rel @ torch.stack([-d[1], d[0]])).abs()
+    reach = p.length + push_config.tool_ahead
+    return (along >= 0) & (along <= reach) & (side <= push_config.tool_width / 2)
