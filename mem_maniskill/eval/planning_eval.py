@@ -8,8 +8,7 @@ episodes in flight end at once) loses at most the episodes in flight and a rerun
 command does the rest, whichever backend ran the others. Everything is checked before the
 folder is touched; the folder belongs to one run at a time (OUT/.lock) and keeps one suite's
 settings. OUT/provenance.json records what ran, OUT/eval.log gets a line per finished
-episode, OUT/scenes.json caches each scene's fraction of object cells no fixed view sees (the
-occlusion-heavy half of the report). At the end, `report` writes the tables and curves.
+episode. At the end, `report` writes the tables and curves.
 """
 
 from __future__ import annotations
@@ -25,10 +24,8 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.episode import scored_episode
-from mem_maniskill.eval.hardness import scene_hidden_fraction
 from mem_maniskill.eval.provenance import write_provenance
 from mem_maniskill.eval.report import report
 from mem_maniskill.eval.suite import (
@@ -43,7 +40,6 @@ from mem_maniskill.fileio import (
     config_from_dict,
     config_json,
     output_lock,
-    read_json,
     write_json_atomic,
     write_text_atomic,
 )
@@ -190,7 +186,6 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
         pending = pending_episodes(out, suite, cfg.rerun_changed)
         write_provenance(out, suite.weights_files())
         write_json_atomic(out / "suite.json", folder_suite(out, suite).to_json())
-        scene_occlusion(out, suite.seeds, suite.episode)
         _run(out, suite, pending.todo, pending.broken, cfg)
         return report(out)
 
@@ -255,21 +250,3 @@ def _episodes(jobs: list[EpisodeJob], cfg: EvalPlanningConfig, log) -> Iterator[
 def _log(file, line: str) -> None:
     file.write(f"{time.strftime('%Y-%m-%d %H:%M:%S')} {line}\n")
     file.flush()
-
-
-def scene_occlusion(out: Path, seeds: list[int], episode: EpisodeConfig) -> dict[int, float]:
-    """`hidden_fraction` of each scene at reset, cached in OUT/scenes.json."""
-    path = out / "scenes.json"
-    cache = {int(k): v for k, v in read_json(path).items()} if path.is_file() else {}
-    missing = [s for s in seeds if s not in cache]
-    if missing:
-        from mem_maniskill.cnabu.inference import load_observation_updater
-
-        grid = load_observation_updater(episode.obs_weights).grid
-        env = make_shelf_env(obs_mode="none")
-        for s in missing:
-            env.reset(seed=s)
-            cache[s] = round(scene_hidden_fraction(env.unwrapped, grid), 4)
-        env.close()
-        write_json_atomic(path, {str(k): v for k, v in sorted(cache.items())})
-    return {s: cache[s] for s in seeds}

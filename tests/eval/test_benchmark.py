@@ -116,17 +116,9 @@ def _same_episodes(a, b) -> None:
         assert [_untimed(s) for s in steps_a] == [_untimed(s) for s in steps_b]
 
 
-def _with_scene_cache(pool_out, out):
-    """A new results folder holding the pool run's OUT/scenes.json (each scene's occlusion,
-    a cache): the run measures its episodes, not the scene again."""
-    out.mkdir(parents=True, exist_ok=True)
-    shutil.copy(pool_out / "scenes.json", out / "scenes.json")
-    return out
-
-
 def test_ray_gives_the_episodes_of_the_pool(pool_run, ray_local, tmp_path):
     out, _ = pool_run
-    evaluate(_suite(_with_scene_cache(out, tmp_path), ray="local"))
+    evaluate(_suite(tmp_path, ray="local"))
     _same_episodes(out, tmp_path)
     assert "on ray local" in (tmp_path / "eval.log").read_text()
 
