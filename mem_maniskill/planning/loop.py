@@ -138,16 +138,18 @@ class EpisodeConfig:
     (candidates are scored as under "gated")."""
     post_push_gate: PostPushGate = field(default_factory=PostPushGate)
     """The gated post-push belief (`mapping.post_push.gated_belief`)."""
-    post_push_look: bool = False
+    post_push_look: bool = True
     """After an executed push, fuse the wrist camera's frame where the arm leaves the shelf
     (in front of it at the tool's height, looking in along the push's entry axis), as part
     of the push action: the robot sees the pushed region on its way out. The candidates are
-    scored without it."""
-    post_push_forget: float | None = None
+    scored without it. (With `post_push_forget` 0.3, the default pair, chosen on validation
+    scenes: docs/results/.)"""
+    post_push_forget: float | None = 0.3
     """After an executed push, the map's columns whose P(changed) (push CNABU) exceeds this
-    return to the uniform prior, so that the next views write them fresh instead of arguing
-    with the pre-push evidence; push candidates are still scored on the predicted belief.
-    None: the predicted belief becomes the map as it is. Not applied to the oracle's map."""
+    return to the uniform prior, so that the look on the way out and the next views write
+    them fresh instead of arguing with the pre-push evidence; push candidates are still
+    scored on the predicted belief. None: the predicted belief becomes the map as it is.
+    Not applied to the oracle's map."""
     policy: Path | None = None
     """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
     assets/weights/nbv_sac.zip)."""

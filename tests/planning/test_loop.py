@@ -34,7 +34,11 @@ SEED = 200003
 def _fast(**selector) -> EpisodeConfig:
     """Sparse rays (every 32nd pixel of 320x240): the same code, a fraction of the time."""
     rays = VIGConfig(stride=32)
-    return EpisodeConfig(view_vig=rays, selector=SelectorConfig(vig=rays, **selector))
+    selector = SelectorConfig(vig=rays, **selector)
+    # The post-push map as the push model leaves it: no forgetting, no look on the way out.
+    return EpisodeConfig(
+        view_vig=rays, selector=selector, post_push_forget=None, post_push_look=False
+    )
 
 
 @pytest.mark.parametrize(
@@ -138,6 +142,7 @@ def test_a_look_on_the_way_out_updates_the_map_after_the_push(shelf_env):
     seen, before, after_look = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", look)
     k = [s.kind for s in log.steps].index("push")
     assert seen.steps[k].push == log.steps[k].push
+    assert EpisodeConfig().post_push_look and EpisodeConfig().post_push_forget == 0.3
     assert seen.steps[k].certainty > log.steps[k].certainty + 1e-3
     change = (after_look.occupancy_prob() - after.occupancy_prob()).abs()
     assert float(change.amax()) > 0.3  # the frame's evidence, not the network's drift
