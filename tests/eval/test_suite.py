@@ -47,6 +47,8 @@ def test_shipped_suites():
     pays = EvalPlanningConfig(suite="tasks/benchmark/informed_25.yaml").resolve()
     assert list(pays.seeds) == list(paper.seeds) and (pays.trials, pays.budget) == (1, 40)
     assert pays.methods == ("pomdp-cnabu-view", "pomdp-cnabu-informed") and pays.hard_scenes
+    val = EvalPlanningConfig(suite="tasks/benchmark/val_informed.yaml").resolve()
+    assert val.methods == pays.methods and all(100000 <= s < 101000 for s in val.seeds)
 
 
 def test_paper_values_transcribe_tables_one_and_two():
