@@ -129,19 +129,8 @@ def swept_volume(
 ) -> SweptVolume:
     """What the gripper body (at `yaw`, `roll`) sweeps along the stroke start -> end (x, y):
     the push CNABU's input (`PushPredictor.predict`)."""
-    a = np.array([math.cos(yaw), math.sin(yaw)])
-    left = np.array([-a[1], a[0]])
-    r, lf = cfg.body_across(roll)
-    s = np.asarray([float(v) for v in start])
-    corners = [
-        s + along * a + across * left
-        for along, across in (
-            (-cfg.tool_back, r),
-            (cfg.tool_ahead, r),
-            (cfg.tool_ahead, lf),
-            (-cfg.tool_back, lf),
-        )
-    ]
+    s = _point(start)
+    corners = body_footprint(s, s, yaw, roll, cfg)
     z0, z1 = cfg.body_z(roll)
     z = shelf.board_z + cfg.tool_height
     return SweptVolume(
@@ -197,11 +186,28 @@ def entry_headings(direction: torch.Tensor, cfg: PushConfig) -> list[float]:
     return [math.radians(d) for d in out]
 
 
+def _point(p) -> np.ndarray:
+    return np.asarray([float(v) for v in p], dtype=np.float64)
+
+
+def body_footprint(rear, front, yaw: float, roll: int, cfg: PushConfig) -> np.ndarray:
+    """[4, 2] counter-clockwise corners (x, y) of what the gripper body (at `yaw`, `roll`)
+    covers with its tool point anywhere from `rear` to `front` along its axis: from
+    `tool_back` behind `rear` to `tool_ahead` ahead of `front` (`rear` = `front`: the body's
+    own footprint there)."""
+    a = np.array([math.cos(yaw), math.sin(yaw)])
+    left = np.array([-a[1], a[0]])
+    r, lf = cfg.body_across(roll)
+    back, ahead = -cfg.tool_back, cfg.tool_ahead
+    ends = ((rear, back, r), (front, ahead, r), (front, ahead, lf), (rear, back, lf))
+    return np.array([p + along * a + across * left for p, along, across in ends])
+
+
 def outside_point(p, yaw: float, cfg: PushConfig, shelf: ShelfGeometry) -> np.ndarray:
     """Where the tool's straight line in at `yaw` through the point `p` (x, y) crosses
     `approach_offset` in front of the shelf: the pre-approach point of a push from `p`."""
     a = np.array([math.cos(yaw), math.sin(yaw)])
-    q = np.asarray([float(v) for v in p], dtype=np.float64)
+    q = _point(p)
     front = shelf.front_y - cfg.approach_offset
     return q - a * max(0.0, q[1] - front) / a[1]
 
@@ -212,17 +218,12 @@ def approach_corridors(
     """[4, 2] counter-clockwise corners (x, y) of what the gripper body (at `yaw`, `roll`)
     sweeps on its way in (from the pre-approach point to `start`) and on its way out (from
     backing off the stroke's end back out along its axis): the paths on which a push
-    should touch nothing (`planning.pushes.approach_clear`)."""
-    a = np.array([math.cos(yaw), math.sin(yaw)])
-    left = np.array([-a[1], a[0]])
-    r, lf = cfg.body_across(roll)
-    s, e = (np.asarray([float(v) for v in p], dtype=np.float64) for p in (start, end))
+    should touch nothing (`planning.approach.approach_clear`)."""
+    s, e = _point(start), _point(end)
     d = (e - s) / max(np.linalg.norm(e - s), 1e-9)
     back = e - cfg.back_off * d
 
     def corridor(inner: np.ndarray) -> np.ndarray:
-        outer = outside_point(inner, yaw, cfg, shelf)
-        lo, hi = outer - cfg.tool_back * a, inner + cfg.tool_ahead * a
-        return np.array([lo + r * left, hi + r * left, hi + lf * left, lo + lf * left])
+        return body_footprint(outside_point(inner, yaw, cfg, shelf), inner, yaw, roll, cfg)
 
     return corridor(s), corridor(back)

@@ -6,9 +6,10 @@ its body brushes on those paths is physics, and it is what no post-push predicti
 on the way in it shoves the front objects sideways before the stroke begins. With `check`
 on, a candidate whose corridors cross more than a few of the map's object cells (a column
 whose highest expected occupancy is above `occupied` and whose label is not background) is
-not proposed. The check reads the robot's own map only; the stroke's own swept cells do not
-count. It is off by default: the pushes it leaves move far less and knock nothing over, but
-they reveal too little for the paper's selector to choose them (docs/results/).
+not proposed. The check reads the robot's own map only; the stroke's own path
+(`_stroke_cells`) does not count. It is off by default: on the validation scenes
+(`tasks/benchmark/val_informed.yaml`) the pushes it leaves moved far less and knocked
+nothing over, but revealed too little for the paper's selector to choose them.
 """
 
 from __future__ import annotations

@@ -142,8 +142,8 @@ class EpisodeConfig:
     """After an executed push, fuse the wrist camera's frame where the arm leaves the shelf
     (in front of it at the tool's height, looking in along the push's entry axis), as part
     of the push action: the robot sees the pushed region on its way out. The candidates are
-    scored without it. (With `post_push_forget` 0.3, the default pair, chosen on validation
-    scenes: docs/results/.)"""
+    scored without it. (With `post_push_forget` 0.3, the default pair, chosen on the
+    validation scenes of `tasks/benchmark/val_informed.yaml`.)"""
     post_push_forget: float | None = 0.3
     """After an executed push, the map's columns whose P(changed) (push CNABU) exceeds this
     return to the uniform prior, so that the look on the way out and the next views write

@@ -236,10 +236,10 @@ class ActionSelector:
             swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
         return swept
 
-    def predict(self, belief: Belief, pushes: list[Push]) -> tuple[Belief, torch.Tensor]:
-        """Predicted post-push beliefs [P] of the candidates and P(changed) [P, X, Y]
-        (manipulation CNABU): one forward pass (batched), or one per candidate (reference)."""
-        swept = self.swept_volumes(pushes)
+    def predict(self, belief: Belief, swept: Sequence[SweptVolume]) -> tuple[Belief, torch.Tensor]:
+        """Predicted post-push beliefs [P] of the candidates (`swept_volumes`) and P(changed)
+        [P, X, Y] (manipulation CNABU): one forward pass (batched), or one per candidate
+        (reference)."""
         if self.cfg.batched:
             return self.predictor.predict_pushes(belief.element(0), swept)
         each = [self.predictor.predict(belief.element(0), s) for s in swept]
@@ -251,7 +251,8 @@ class ActionSelector:
             return []
         if self.predictor is None:
             raise RuntimeError("push candidates need the manipulation CNABU (no predictor loaded)")
-        predicted, p_changed = self.predict(belief, pushes)
+        swept = self.swept_volumes(pushes)
+        predicted, p_changed = self.predict(belief, swept)
         beliefs = [predicted.element(i) for i in range(len(pushes))]
         changed = [p_changed[i : i + 1] for i in range(len(pushes))]
         if self.view_policy is not None:
@@ -264,7 +265,6 @@ class ActionSelector:
         w = self.cfg.fall_risk_weight
         if w == 0:
             return [PushOption(*o) for o in zip(pushes, beliefs, gains, best, changed)]
-        swept = self.swept_volumes(pushes)
         longest = self.push_config.max_length
         risk = fall_risk(belief.element(0), swept, self.grid, longest, self.cfg.tip_aspect)
         risks = risk.risk.tolist()
