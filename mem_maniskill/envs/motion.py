@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import torch
 
@@ -23,6 +24,14 @@ from mem_maniskill.envs.config import MotionConfig
 from mem_maniskill.envs.kinematics import END_LINKS, ik_seeds, ur5_kinematics
 from mem_maniskill.envs.ur5 import CAMERA_LINK
 from mem_maniskill.geometry.camera import look_at_pose, validate_look_at
+
+CollisionCheck = Literal["path", "goal"]
+"""What a planned move is collision-checked at: "path", every configuration of the straight
+joint path at `max_joint_step` (exact; what execution needs), or "goal", the goal
+configuration alone (a training approximation: the NBV task puts the arm at its goal
+kinematically, so only the verdict depends on the path; `mem bench nbv-env` reports how often
+the two disagree)."""
+COLLISION_CHECKS: tuple[str, ...] = get_args(CollisionCheck)
 
 
 @dataclass
@@ -155,14 +164,23 @@ class MotionPlanner:
         return out
 
     def plan_to_pose(
-        self, current: torch.Tensor, pose: torch.Tensor, world: CollisionWorld, end_link: str
+        self,
+        current: torch.Tensor,
+        pose: torch.Tensor,
+        world: CollisionWorld,
+        end_link: str,
+        check: CollisionCheck = "path",
     ) -> ArmMove:
-        """Plan a collision-free straight joint path from `current` [6] to an end-link pose."""
+        """Plan a collision-free straight joint path from `current` [6] to an end-link pose;
+        `check` "goal" tests only the goal configuration (`CollisionCheck`)."""
+        if check not in COLLISION_CHECKS:
+            raise ValueError(f"check={check!r}: allowed {', '.join(COLLISION_CHECKS)}")
         dev = self.kin[end_link].device
         current, pose = current.to(dev).float().view(6), pose.to(dev).float()
         candidates, reason = self.ik_candidates(current, pose, end_link)
         for goal in candidates:
-            hit, reason = self.path_collision(self.dense_path(current, goal), world)
+            tested = self.dense_path(current, goal) if check == "path" else goal[None]
+            hit, reason = self.path_collision(tested, world)
             if not hit:
                 s = torch.linspace(0, 1, self.cfg.waypoints, device=dev)[:, None]
                 return ArmMove(True, "ok", current + s * (goal - current), pose)
@@ -174,12 +192,14 @@ class MotionPlanner:
         position: torch.Tensor,
         target: torch.Tensor,
         world: CollisionWorld,
+        check: CollisionCheck = "path",
     ) -> ArmMove:
         """Plan a camera move to look from `position` [3] at `target` [3]."""
         dev = self.kin[CAMERA_LINK].device
         position, target = position.to(dev).float().view(1, 3), target.to(dev).float().view(1, 3)
         validate_look_at(position, target)
-        return self.plan_to_pose(current, look_at_pose(position, target)[0], world, CAMERA_LINK)
+        pose = look_at_pose(position, target)[0]
+        return self.plan_to_pose(current, pose, world, CAMERA_LINK, check)
 
 
 def _any_by(flags: torch.Tensor, owner: torch.Tensor, count: int) -> torch.Tensor:

@@ -22,7 +22,7 @@ from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
 from mem_maniskill.envs.collision import CollisionWorld
 from mem_maniskill.envs.config import MotionConfig, ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement, sample_layout
-from mem_maniskill.envs.motion import ArmMove, MotionPlanner
+from mem_maniskill.envs.motion import ArmMove, CollisionCheck, MotionPlanner
 from mem_maniskill.envs.pushing import PushPlan, PushProblem, PushResult
 from mem_maniskill.envs.shelf_scene import ShelfSceneBuilder, part_kind_id, static_collision_world
 from mem_maniskill.envs.ur5 import CAMERA_LINK, WRIST_CAMERA, UR5Mem
@@ -492,9 +492,11 @@ class MEMShelfEnv(BaseEnv):
         return data, cam.get_params()
 
     # ------------------------------------------------------------------ skills
-    def plan_camera_move(self, position, target, env_index: int = 0) -> ArmMove:
+    def plan_camera_move(
+        self, position, target, env_index: int = 0, check: CollisionCheck = "path"
+    ) -> ArmMove:
         """Plan (not execute) a camera move of env `env_index` (`skills.plan_camera_move`)."""
-        return skills.plan_camera_move(self, position, target, env_index)
+        return skills.plan_camera_move(self, position, target, env_index, check)
 
     def move_camera(
         self, position, target, on_waypoint=None, step_env: gym.Env | None = None

@@ -17,7 +17,7 @@ import torch
 from mani_skill.envs.sapien_env import BaseEnv
 
 from mem_maniskill.envs import pushing
-from mem_maniskill.envs.motion import ArmMove
+from mem_maniskill.envs.motion import ArmMove, CollisionCheck
 from mem_maniskill.envs.pushing import PushPlan, PushProblem, PushResult
 from mem_maniskill.geometry.push import validate_push
 
@@ -63,14 +63,18 @@ def track(
 
 
 # ---------------------------------------------------------------------- camera
-def plan_camera_move(env: BaseEnv, position, target, env_index: int = 0) -> ArmMove:
-    """Plan (not execute) a camera move of env `env_index` to look from position at target."""
+def plan_camera_move(
+    env: BaseEnv, position, target, env_index: int = 0, check: CollisionCheck = "path"
+) -> ArmMove:
+    """Plan (not execute) a camera move of env `env_index` to look from position at target;
+    `check`: what is collision-checked (`motion.CollisionCheck`, the exact path by default)."""
     qpos = env.agent.robot.get_qpos()[env_index]
     return env._planner.plan_look_at(
         qpos,
         torch.as_tensor(position),
         torch.as_tensor(target),
         env.collision_world(env_index),
+        check,
     )
 
 

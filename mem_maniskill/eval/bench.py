@@ -532,13 +532,37 @@ def stage_table(stages: dict) -> str:
     return "\n".join(lines)
 
 
-def _nbv_steps(steps: int, seed: int, stages: bool) -> dict:
+def camera_check_disagreement(env, actions: list, seed: int) -> dict:
+    """How often the training mode's camera-move check ("goal") and the exact one ("path")
+    disagree: both plan each of `actions` from the states of a reset of scene `seed` that
+    the exact steps reach (env 0)."""
+    u = env.unwrapped
+    env.reset(seed=seed)
+    counts = {"both_feasible": 0, "both_infeasible": 0, "goal_only": 0, "path_only": 0}
+    for a in actions:
+        position, target = u.nbv.view_space.to_world(
+            torch.as_tensor(a, dtype=torch.float32).reshape(-1, 6), u.task_config.shelf
+        )
+        exact = u.plan_camera_move(position[0], target[0], 0, "path").feasible
+        goal = u.plan_camera_move(position[0], target[0], 0, "goal").feasible
+        key = {(True, True): "both_feasible", (False, False): "both_infeasible"}
+        counts[key.get((goal, exact), "goal_only" if goal else "path_only")] += 1
+        env.step(a)
+    n = len(actions)
+    return counts | {
+        "views": n,
+        "disagreement": round((n - counts["both_feasible"] - counts["both_infeasible"]) / n, 4),
+    }
+
+
+def _nbv_steps(steps: int, seed: int, stages: bool, camera_check: str = "path") -> dict:
     """Steps/s and reset seconds of one MEM-ShelfNBV-v1 process taking random views, and with
-    `stages` the stages of its step (`nbv_step_stages`)."""
+    `stages` the stages of its step (`nbv_step_stages`) and, in the exact mode, the rate at
+    which the training mode's check disagrees with it (`camera_check_disagreement`)."""
     from mem_maniskill.rl.train import make_nbv_env
 
     torch.set_num_threads(1)
-    env = make_nbv_env(budget=steps + 1, reward="uncertainty")
+    env = make_nbv_env(budget=steps + 1, reward="uncertainty", camera_check=camera_check)
     env.reset(seed=seed)
     env.step(env.action_space.sample())  # first render compiles the pipeline
     t = time.perf_counter()
@@ -549,23 +573,23 @@ def _nbv_steps(steps: int, seed: int, stages: bool) -> dict:
     out = {"rate": steps / _timed_steps(env, actions), "reset_s": reset}
     if stages:
         out["stages"] = nbv_step_stages(env, actions, seed + 1)
+        if camera_check == "path":
+            out["disagreement"] = camera_check_disagreement(env, actions, seed + 1)
     env.close()
     return out
 
 
-def bench_nbv_env(cfg) -> dict:
-    """MEM-ShelfNBV-v1 env steps/s (random actions, belief by the observation CNABU) in one
-    process and in two at once (forkserver workers): the CPU 'parallel sub-scenes' scaling.
-    The one-process run also times the stages of a step (`nbv_step_stages`, printed as a
-    table) against its references in the same run."""
+def _nbv_processes(cfg, camera_check: str) -> dict:
+    """`_nbv_steps` in one process (with its stage table) and in two at once (forkserver
+    workers): the CPU 'parallel sub-scenes' scaling of one camera-check mode."""
     import multiprocessing as mp
 
     ctx = mp.get_context("forkserver")
-    out: dict = {"steps_per_process": cfg.frames}
+    out: dict = {}
     for n in (1, 2):
         with ctx.Pool(n) as pool:
             t = time.perf_counter()
-            jobs = [(cfg.frames, cfg.seed + 10 * i, n == 1) for i in range(n)]
+            jobs = [(cfg.frames, cfg.seed + 10 * i, n == 1, camera_check) for i in range(n)]
             res = pool.starmap(_nbv_steps, jobs)
             wall = time.perf_counter() - t
         rates = [r["rate"] for r in res]
@@ -577,9 +601,33 @@ def bench_nbv_env(cfg) -> dict:
         }
         if n == 1:
             out["stages"] = res[0]["stages"]
-            print(stage_table(out["stages"]), flush=True)
+            print(f"camera check {camera_check!r}:\n" + stage_table(out["stages"]), flush=True)
+            if "disagreement" in res[0]:
+                out["disagreement"] = res[0]["disagreement"]
     one, two = out["1_process"]["steps_per_s_total"], out["2_process"]["steps_per_s_total"]
     out["scaling_efficiency_2"] = round(two / (2 * one), 3)
+    return out
+
+
+def bench_nbv_env(cfg) -> dict:
+    """MEM-ShelfNBV-v1 env steps/s (random actions, belief by the observation CNABU) in one
+    process and in two at once, for the exact camera-move check (the reference) and the
+    training mode's goal check, with their ratio and the rate at which the two checks
+    disagree on the same views."""
+    out: dict = {"steps_per_process": cfg.frames}
+    for check in ("path", "goal"):
+        out[check] = _nbv_processes(cfg, check)
+    rate = {k: out[k]["1_process"]["steps_per_s_total"] for k in ("path", "goal")}
+    out["ratio_goal_vs_path_1_process"] = round(rate["goal"] / rate["path"], 3)
+    d = out["path"]["disagreement"]
+    print(
+        f"1 process: {rate['path']:.2f} steps/s exact (path), {rate['goal']:.2f} goal check "
+        f"(ratio {out['ratio_goal_vs_path_1_process']:.2f}); 2 processes: scaling "
+        f"{out['path']['scaling_efficiency_2']:.2f} / {out['goal']['scaling_efficiency_2']:.2f}; "
+        f"checks disagree on {d['disagreement']:.1%} of {d['views']} views "
+        f"({d['goal_only']} feasible only by the goal check)",
+        flush=True,
+    )
     out["policy"] = bench_policy(cfg.policy) if cfg.policy is not None else None
     out["load_average"] = [round(v, 2) for v in os.getloadavg()]
     return out

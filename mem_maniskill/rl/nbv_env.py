@@ -27,6 +27,7 @@ from mani_skill.utils.registration import register
 from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.collision import CollisionWorld
+from mem_maniskill.envs.motion import COLLISION_CHECKS, CollisionCheck
 from mem_maniskill.envs.shelf_env import MEMShelfEnv
 from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
@@ -62,10 +63,19 @@ class NBVConfig:
     camera_width: int = 160
     camera_height: int = 120
     """Low resolution with the task's field of view (speed; the grid is 1 cm)."""
+    camera_check: CollisionCheck = "path"
+    """What a view's camera move is collision-checked at: "path" (exact, the mapping loop's
+    planner; evaluation always uses it) or "goal" (the goal configuration only, a training
+    mode: the arm is put at its goal kinematically, so only the feasibility verdict differs;
+    `mem bench nbv-env` times both and reports the rate at which they disagree)."""
 
     def validate(self) -> NBVConfig:
         self.obs.validate()
         self.reward.validate()
+        if self.camera_check not in COLLISION_CHECKS:
+            raise ValueError(
+                f"camera_check={self.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
+            )
         return self
 
 
@@ -208,7 +218,10 @@ class MEMShelfNBVEnv(MEMShelfEnv):
         """Plan each env's camera move (the mapping loop's IK + collision-checked path) and put
         the feasible ones at their goal at once: the path touches nothing, so the arm's motion
         along it changes no object, and training needs no control steps for it. [B] feasible."""
-        moves = [self.plan_camera_move(position[i], target[i], i) for i in range(self.num_envs)]
+        check = self.nbv.camera_check
+        moves = [
+            self.plan_camera_move(position[i], target[i], i, check) for i in range(self.num_envs)
+        ]
         robot = self.agent.robot
         q = robot.get_qpos().clone()
         for i, m in enumerate(moves):

@@ -34,8 +34,9 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 from tqdm import tqdm
 
 from mem_maniskill.envs.config import ShelfTaskConfig, tasks_dir
+from mem_maniskill.envs.motion import COLLISION_CHECKS
 from mem_maniskill.fileio import output_lock, write_json_atomic
-from mem_maniskill.rl.nbv_env import ENV_ID
+from mem_maniskill.rl.nbv_env import ENV_ID, NBVConfig
 from mem_maniskill.rl.observation import REWARDS
 from mem_maniskill.rl.policy import (
     NBVExtractor,
@@ -77,6 +78,10 @@ class TrainNBVConfig:
     """Views per training episode (default: the YAML's env_kwargs.budget)."""
     reward: str | None = None
     """'uncertainty' or 'privileged' (default: the YAML's env_kwargs.reward)."""
+    camera_check: str | None = None
+    """What the training envs' camera moves are collision-checked at: 'path' (exact) or
+    'goal' (the goal configuration only, faster; `NBVConfig.camera_check`). Default: the
+    YAML's env_kwargs.camera_check, else 'path'. The evaluation env always checks the path."""
     sac: SACOverrides = field(default_factory=SACOverrides)
     num_envs: int = 1
     """Environment processes (SubprocVecEnv, forkserver)."""
@@ -106,6 +111,10 @@ class TrainNBVConfig:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
         if self.reward is not None and self.reward not in REWARDS:
             raise ValueError(f"reward={self.reward!r}: allowed {', '.join(REWARDS)}")
+        if self.camera_check is not None and self.camera_check not in COLLISION_CHECKS:
+            raise ValueError(
+                f"camera_check={self.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
+            )
         if not Path(self.hyperparams).is_file():
             raise FileNotFoundError(f"hyperparams={self.hyperparams}: file not found")
         if self.warm_start is not None:
@@ -128,6 +137,12 @@ class Hyperparams:
     policy_kwargs: dict
     budget: int
     reward: str
+    camera_check: str = "path"
+    """Of the training envs (`NBVConfig.camera_check`)."""
+
+
+ENV_KWARGS = ("budget", "reward", "camera_check")
+"""The keys a YAML's env_kwargs may hold."""
 
 
 def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
@@ -138,10 +153,10 @@ def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
         raise ValueError(f"{cfg.hyperparams}: no entry '{ENV_ID}' (found {list(data)})")
     hp = dict(data[ENV_ID])
     env_kwargs = dict(hp.pop("env_kwargs", {}) or {})
-    unknown_env = set(env_kwargs) - {"budget", "reward"}
+    unknown_env = set(env_kwargs) - set(ENV_KWARGS)
     if unknown_env:
         raise ValueError(
-            f"env_kwargs: unknown key(s) {sorted(unknown_env)}; allowed budget, reward"
+            f"env_kwargs: unknown key(s) {sorted(unknown_env)}; allowed {', '.join(ENV_KWARGS)}"
         )
     n = int(hp.pop("n_timesteps", 0))
     policy = hp.pop("policy", "MultiInputPolicy")
@@ -158,6 +173,7 @@ def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
         policy_kwargs=policy_kwargs,
         budget=int(cfg.budget if cfg.budget is not None else env_kwargs.get("budget", 40)),
         reward=str(cfg.reward if cfg.reward is not None else env_kwargs.get("reward", REWARDS[0])),
+        camera_check=str(cfg.camera_check or env_kwargs.get("camera_check", "path")),
     )
     if out.n_timesteps < 1:
         raise ValueError(f"n_timesteps={out.n_timesteps}: must be >= 1")
@@ -165,6 +181,10 @@ def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
         raise ValueError(f"budget={out.budget}: must be >= 1")
     if out.reward not in REWARDS:
         raise ValueError(f"reward={out.reward!r}: allowed {', '.join(REWARDS)}")
+    if out.camera_check not in COLLISION_CHECKS:
+        raise ValueError(
+            f"camera_check={out.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
+        )
     return out
 
 
@@ -182,20 +202,27 @@ class SceneSeeds(gym.Wrapper):
         return self.env.reset(seed=seed, options=options)
 
 
-def make_nbv_env(budget: int, reward: str, seeds: range | None = None, rng_seed: int = 0):
+def make_nbv_env(
+    budget: int,
+    reward: str,
+    seeds: range | None = None,
+    rng_seed: int = 0,
+    camera_check: str = "path",
+):
     """One CPU-sim NBV env in the standard Gymnasium API (unbatched numpy)."""
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
     import mem_maniskill  # noqa: F401  (registers the env in a fresh worker process)
 
-    env = CPUGymWrapper(gym.make(ENV_ID, reward=reward, max_episode_steps=budget))
+    nbv = NBVConfig(camera_check=camera_check)  # type: ignore[arg-type]
+    env = CPUGymWrapper(gym.make(ENV_ID, reward=reward, nbv_config=nbv, max_episode_steps=budget))
     return SceneSeeds(env, seeds, rng_seed) if seeds is not None else env
 
 
-def _worker(budget: int, reward: str, seeds: range, rng_seed: int, threads: int):
+def _worker(hp: Hyperparams, seeds: range, rng_seed: int, threads: int):
     def make():
         torch.set_num_threads(threads)
-        return make_nbv_env(budget, reward, seeds, rng_seed)
+        return make_nbv_env(hp.budget, hp.reward, seeds, rng_seed, hp.camera_check)
 
     return make
 
@@ -294,7 +321,10 @@ class _Progress(BaseCallback):
 
 
 def _fingerprint(hp: Hyperparams) -> str:
-    text = json.dumps(dataclasses.asdict(hp) | {"n_timesteps": None}, sort_keys=True, default=str)
+    fields = dataclasses.asdict(hp) | {"n_timesteps": None}
+    if hp.camera_check == "path":  # the exact check: the settings of runs from before the option
+        del fields["camera_check"]
+    text = json.dumps(fields, sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:12]
 
 
@@ -390,10 +420,7 @@ def _train(
     splits = ShelfTaskConfig.default().splits
     train_seeds, val_seeds = splits.range("train"), list(splits.range("val"))[: cfg.eval_scenes]
     venv = SubprocVecEnv(
-        [
-            _worker(hp.budget, hp.reward, train_seeds, cfg.seed * 1000 + i, cfg.threads)
-            for i in range(cfg.num_envs)
-        ],
+        [_worker(hp, train_seeds, cfg.seed * 1000 + i, cfg.threads) for i in range(cfg.num_envs)],
         start_method="forkserver",
     )
     eval_env = make_nbv_env(hp.budget, hp.reward)

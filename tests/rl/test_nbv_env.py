@@ -7,7 +7,7 @@ import pytest
 import torch
 from stable_baselines3 import SAC
 
-from mem_maniskill.rl.nbv_env import ENV_ID
+from mem_maniskill.rl.nbv_env import ENV_ID, NBVConfig
 from mem_maniskill.rl.observation import observation_space
 from mem_maniskill.rl.policy import (
     NBVExtractor,
@@ -173,6 +173,47 @@ def test_infeasible_view_is_penalised_with_an_empty_observation(nbv_env):
     assert torch.equal(u.belief.alpha, before.alpha)
     with pytest.raises(ValueError, match="action"):
         nbv_env.step(np.full(6, np.nan, dtype=np.float32))
+
+
+THROUGH_THE_TOP_BOARD = np.array([-0.19, 0.82, -0.91, 0.65, -0.17, 0.66], dtype=np.float32)
+"""From scene 3's reset arm: a free goal whose straight joint path sweeps the top board."""
+
+
+def test_the_training_mode_checks_only_the_goal_and_the_bench_counts_where_it_differs(nbv_env):
+    """camera_check="goal" accepts every view the exact check does and, here, one whose
+    path hits the shelf; the env in that mode takes it. `mem bench nbv-env` counts both."""
+    from mem_maniskill.eval.bench import camera_check_disagreement
+
+    nbv_env.reset(seed=3)
+    u = nbv_env.unwrapped
+    p, t = u.nbv.view_space.to_world(
+        torch.as_tensor(THROUGH_THE_TOP_BOARD)[None], u.task_config.shelf
+    )
+    exact, goal = (u.plan_camera_move(p[0], t[0], 0, check) for check in ("path", "goal"))
+    assert (exact.feasible, exact.reason, goal.feasible) == (False, "collision:top_board", True)
+    assert not torch.allclose(goal.path[-1], exact.path[0])  # the goal, not the start
+    counts = camera_check_disagreement(nbv_env, [THROUGH_THE_TOP_BOARD, *VIEWS[:1]], seed=3)
+    assert counts == {
+        "both_feasible": 1,
+        "both_infeasible": 0,
+        "goal_only": 1,
+        "path_only": 0,
+        "views": 2,
+        "disagreement": 0.5,
+    }
+    env = make_nbv_env(budget=3, reward="uncertainty", camera_check="goal")
+    try:
+        env.reset(seed=3)
+        _, _, _, _, info = env.step(THROUGH_THE_TOP_BOARD)
+        assert info["feasible"]
+        q = env.unwrapped.agent.robot.get_qpos()[0]
+        assert torch.allclose(q, goal.path[-1].to(q), atol=1e-4)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="camera_check='exact': allowed path, goal"):
+        NBVConfig(camera_check="exact").validate()  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="camera_check='exact': allowed path, goal"):
+        TrainNBVConfig(camera_check="exact").validate()
 
 
 def test_unknown_reward_variant_is_refused():
