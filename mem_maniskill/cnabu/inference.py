@@ -52,7 +52,7 @@ class CNABUUpdater:
     name = "cnabu"
 
     def __init__(self, model: ObservationCNABU, grid: GridSpec, device: str = "cpu"):
-        self.model = model.to(device).eval()
+        self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid
         self.device = device
 
@@ -117,7 +117,7 @@ class PushPredictor:
     ):
         if gate is not None:
             gate.validate()
-        self.model = model.to(device).eval()
+        self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid
         self.device = device
         self.temper_occupancy = temper_occupancy
