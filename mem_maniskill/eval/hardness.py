@@ -158,6 +158,7 @@ def hardness_records(
                 env = env or make_shelf_env(obs_mode="none", task_config=cfg)
                 known[seed] = scene_hardness(env, seed, verdict_only=True)
                 if cache:
+                    cache.parent.mkdir(parents=True, exist_ok=True)
                     scenes = {str(k): asdict(v) for k, v in sorted(known.items())}
                     write_json_atomic(cache, {"settings": settings, "scenes": scenes})
             yield known[seed]

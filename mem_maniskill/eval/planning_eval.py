@@ -5,9 +5,10 @@ worker process (one env each) or as a Ray task (`ray`: one CPU each); the driver
 finished one to OUT/<method>/<seed>/<trial>/steps.jsonl and summary.json (atomically, the
 summary last, with the episode's full config), so a killed or interrupted run (Ctrl-C: the
 episodes in flight end at once) loses at most the episodes in flight and a rerun of the same
-command does the rest, whichever backend ran the others. Everything is checked before the
-folder is touched; the folder belongs to one run at a time (OUT/.lock) and keeps one suite's
-settings. OUT/provenance.json records what ran, OUT/eval.log gets a line per finished
+command does the rest, whichever backend ran the others. Everything is checked before an
+episode runs (the seeds' hardness verdicts are kept in OUT/hardness.json, so that a rerun
+does not measure them again); the folder belongs to one run at a time (OUT/.lock) and keeps
+one suite's settings. OUT/provenance.json records what ran, OUT/eval.log gets a line per finished
 episode. At the end, `report` writes the tables and curves.
 """
 
@@ -46,6 +47,9 @@ from mem_maniskill.fileio import (
 from mem_maniskill.parallel import WorkerDied, connect_ray, unordered_map
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig
 from mem_maniskill.planning.records import StepRecord
+
+HARDNESS_CACHE = "hardness.json"
+"""OUT's cache of the hardness verdicts of a `hard_scenes` suite's seeds."""
 
 
 @dataclass
@@ -175,7 +179,7 @@ def evaluate(cfg: EvalPlanningConfig) -> dict:
     """Check everything, run the suite's missing episodes, then `report` all of them.
     Interrupted (Ctrl-C), it keeps the finished episodes and exits with status 130."""
     suite = cfg.resolve()
-    suite.validate()
+    suite.validate(hardness_cache=Path(cfg.out) / HARDNESS_CACHE)
     if cfg.workers < 1 or cfg.threads < 1:
         raise ValueError(f"workers={cfg.workers}, threads={cfg.threads}: both must be >= 1")
     out = Path(cfg.out)

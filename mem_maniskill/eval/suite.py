@@ -84,10 +84,12 @@ class Suite:
     hard_scenes: bool = False
     """The seeds are benchmark scenes: each must pass the hardness filter."""
 
-    def validate(self) -> None:
+    def validate(self, hardness_cache: Path | None = None) -> None:
         """ValueError naming the field for anything that cannot run, before any episode:
         names, counts, the budget, the episode config, every weights file the methods load
-        and the device."""
+        and the device. `hardness_cache`: the JSON file that keeps the hardness verdicts of
+        the seeds (`eval.hardness.hardness_records`), so that a resumed run does not measure
+        them again."""
         if not self.methods or not self.seeds:
             raise ValueError(f"methods={self.methods}, seeds={self.seeds}: both must be non-empty")
         for m in self.methods:
@@ -102,7 +104,7 @@ class Suite:
         self.episode.validate()
         check_inputs(self.methods, self.episode)
         if self.hard_scenes:
-            _check_hard(self.seeds)
+            _check_hard(self.seeds, hardness_cache)
 
     def episodes(self) -> list[EpisodeKey]:
         """All episodes, trial by trial and scene by scene (a partial run has whole scenes)."""
@@ -163,17 +165,13 @@ def _digest(path: Path) -> str:
     return sha256(path)[:16] if path.is_file() else "missing"
 
 
-def _check_hard(seeds: list[int]) -> None:
+def _check_hard(seeds: list[int], cache: Path | None = None) -> None:
     """ValueError listing the seeds that fail the hardness filter (a hard scene has more than
-    3 objects no view of the fixed set sees): benchmark scenes are hard ones only."""
-    from mem_maniskill.envs.shelf_env import make_shelf_env
-    from mem_maniskill.eval.hardness import scene_hardness
+    3 objects no view of the fixed set sees): benchmark scenes are hard ones only. The
+    verdicts are read from and written to `cache` (measured once per seed and task)."""
+    from mem_maniskill.eval.hardness import hardness_records
 
-    env = make_shelf_env(obs_mode="none")
-    try:
-        soft = [h for h in (scene_hardness(env, s, verdict_only=True) for s in seeds) if not h.hard]
-    finally:
-        env.close()
+    soft = [h for h in hardness_records(seeds, cache=cache) if not h.hard]
     if soft:
         listed = ", ".join(f"{h.seed} ({h.hidden_objects} hidden objects)" for h in soft)
         raise ValueError(

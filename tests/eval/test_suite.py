@@ -7,6 +7,7 @@ from dataclasses import replace
 
 import pytest
 
+from mem_maniskill.eval import hardness
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.eval.episode import max_budget
 from mem_maniskill.eval.hardness import hard_seeds
@@ -304,15 +305,24 @@ def test_episode_seed_per_trial():
         episode_seed(1, -1)
 
 
-def test_benchmark_scenes_pass_the_hardness_filter():
+def test_benchmark_scenes_pass_the_hardness_filter(tmp_path, monkeypatch):
     paper = EvalPlanningConfig(suite="tasks/benchmark/paper.yaml").resolve()
     quick = EvalPlanningConfig(suite="tasks/benchmark/quick.yaml").resolve()
     assert list(quick.seeds) == list(paper.seeds[:6]) and len(paper.seeds) == 25
     assert parse_seeds(EvalRevealConfig().seeds) == list(quick.seeds)  # eval-reveal's default
     # The suites' first scene passes the filter live (it alone is not listed), the test
     # split's first one fails it. That they are the first hard test seeds: the slow test.
+    suite = Suite("x", ("random-view",), [paper.seeds[0], 200000], hard_scenes=True)
+    cache = tmp_path / "out" / "hardness.json"
     with pytest.raises(ValueError, match=r"seeds: 200000 \(\d hidden objects\) fail the hardness"):
-        Suite("x", ("random-view",), [paper.seeds[0], 200000], hard_scenes=True).validate()
+        suite.validate(hardness_cache=cache)
+    # The verdicts are kept: a rerun (a resumed suite) reads them and measures nothing.
+    scenes = json.loads(cache.read_text())["scenes"]
+    assert {int(k): v["hard"] for k, v in scenes.items()} == {paper.seeds[0]: True, 200000: False}
+    monkeypatch.setattr(hardness, "scene_hardness", lambda *a, **k: pytest.fail("measured again"))
+    with pytest.raises(ValueError, match=r"seeds: 200000 \("):
+        suite.validate(hardness_cache=cache)
+    Suite("x", ("random-view",), [paper.seeds[0]], hard_scenes=True).validate(cache)
 
 
 @pytest.mark.slow  # scans 200000..200192: every scene is built and settled
