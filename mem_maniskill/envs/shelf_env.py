@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import math
 import os
 from dataclasses import replace
@@ -77,6 +78,21 @@ def _check_state_rows(key: str, value: Any, rows: int, width: int) -> None:
         raise ValueError(f"{key}: contains NaN or inf")
     if bool((t[:, 3:7].norm(dim=-1) < 1e-6).any()):
         raise ValueError(f"{key}: zero quaternion (columns 3:7)")
+
+
+_HEAP = {"frozen": False}
+
+
+def _freeze_heap() -> None:
+    """Once per process, after the first scene is built: collect, then move every object alive
+    to the collector's permanent generation (`gc.freeze`). ManiSkill's reconfiguring reset
+    runs `gc.collect()` (to release GPU memory), and scanning the modules, torch and the
+    renderer each time was 0.24 s of a 0.45 s scene reset (measured); afterwards a reset's
+    collection scans only what was made since, and still frees each old scene."""
+    if not _HEAP["frozen"]:
+        gc.collect()
+        gc.freeze()
+        _HEAP["frozen"] = True
 
 
 class MEMShelfEnv(BaseEnv):
@@ -252,6 +268,7 @@ class MEMShelfEnv(BaseEnv):
         if seed is not None:  # gymnasium's np_random too: ManiSkill's reset leaves it unset
             gym.Env.reset(self, seed=int(seed if np.isscalar(seed) else seed[0]))
         _, info = super().reset(seed=seed, options=options)
+        _freeze_heap()
         env_idx = torch.as_tensor(
             options.get("env_idx", range(self.num_envs)), dtype=torch.long
         ).cpu()

@@ -1,7 +1,9 @@
 """The shelf task: registration, scene determinism and statistics, instance sizes, settling,
 config errors."""
 
+import gc
 import math
+import weakref
 
 import gymnasium as gym
 import numpy as np
@@ -100,6 +102,20 @@ def test_instance_sizes_vary_within_the_ranges_and_repeat_per_seed():
     # Instances of one class differ in size.
     assert all(len(sizes) > 1 for sizes in by_class.values() if len(sizes) > 1)
     assert sum(len(sizes) > 1 for sizes in by_class.values()) >= 10
+
+
+def test_the_heap_is_frozen_once_and_old_scenes_are_still_freed(shelf_env):
+    """A scene reset's garbage collection scans only what was made since the first scene
+    (the heap is frozen then), and the scenes built afterwards are still collected."""
+    u = shelf_env.unwrapped
+    shelf_env.reset(seed=4)
+    frozen = gc.get_freeze_count()
+    assert frozen > 100_000  # torch, SAPIEN, ManiSkill and the first scene
+    old = weakref.ref(u.scene)
+    shelf_env.reset(seed=5)
+    shelf_env.reset(seed=6)
+    assert old() is None
+    assert gc.get_freeze_count() == frozen  # once per process
 
 
 def test_a_hand_made_scale_builds_an_actor_of_that_size(shelf_env):
