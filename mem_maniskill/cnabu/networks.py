@@ -88,8 +88,8 @@ class UNet2D(nn.Module):
         self.head = nn.Conv2d(chans[0], cout, 1)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        # Channels-last: oneDNN's convolutions and max pooling on CPU are faster in it
-        # (measured 8.3 -> 6.5 ms per observation update); cuDNN takes it too.
+        # Channels-last: oneDNN's convolutions and max pooling on the CPU are faster in it
+        # (an observation update measured 13.9 -> 11.3 ms on one thread); cuDNN takes it too.
         x = x.contiguous(memory_format=torch.channels_last)
         skips = []
         for i, block in enumerate(self.down):
