@@ -1,0 +1,14 @@
+# RL-CNABU-Push against RL-CNABU-View on the paper suite's 25 hard test scenes, 40 actions,
+# one trial (the policy's draws are seeded by the episode): for settings chosen on
+# tasks/benchmark/val_rl_push.yaml, e.g.
+#   mem eval-planning --suite tasks/benchmark/rl_push_25.yaml --out runs/rl_push_25/d3 --workers 2 \
+#       --episode.selector.delta-view 3
+methods:
+  - rl-cnabu-view
+  - rl-cnabu-push
+seeds: [200013, 200018, 200020, 200022, 200030, 200034, 200051, 200054, 200058, 200068,
+        200085, 200089, 200092, 200107, 200114, 200127, 200136, 200146, 200148, 200156,
+        200170, 200174, 200175, 200190, 200192]  # the first 25 hard test seeds
+trials: 1
+budget: 40
+hard_scenes: true
