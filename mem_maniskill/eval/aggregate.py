@@ -35,8 +35,11 @@ from mem_maniskill.planning.records import StepRecord
 
 SCHEMA = 1
 """Version of the summaries file (NAME.json) and of OUT/provenance.json."""
-BASELINE = "pomdp-cnabu-view"
-"""The view-only method every other one is paired with, scene by scene."""
+BASELINES = ("pomdp-cnabu-view", "rl-cnabu-view")
+"""The view-only methods a page may pair the others with, scene by scene: the first one the
+results hold (RL-CNABU-View where they have no POMDP-CNABU-View, e.g. RL-CNABU-Push against
+the policy's own views)."""
+BASELINE = BASELINES[0]
 CHECKPOINT_STEPS = (10, 20, 40)
 """Steps at which the page also shows the maps, where the budget goes beyond them."""
 RECOVERY_VIEWS = 3
@@ -419,6 +422,8 @@ class Tables:
     pushing: dict[str, PushGain]
     marks: list[int]
     """The steps of `MethodRow.at_steps`."""
+    baseline: str = BASELINE
+    """The view-only method of `paired` (`BASELINES`)."""
 
 
 def is_analysis(method: str) -> bool:
@@ -542,11 +547,12 @@ def tables(s: Summaries) -> Tables:
         by_method[e.method].append(e)
     methods = [m for m in s.methods if by_method[m]]
     marks = checkpoint_steps(s.budget)
-    base = by_method.get(BASELINE, [])
+    baseline = next((b for b in BASELINES if by_method.get(b)), BASELINE)
+    base = by_method.get(baseline, [])
     paired = {
         m: row
         for m in methods
-        if m != BASELINE and (row := paired_row(by_method[m], base, s.bootstrap)) is not None
+        if m != baseline and (row := paired_row(by_method[m], base, s.bootstrap)) is not None
     }
     return Tables(
         methods={m: method_row(by_method[m], marks, s.bootstrap) for m in methods},
@@ -557,6 +563,7 @@ def tables(s: Summaries) -> Tables:
             if m in s.pushing
         },
         marks=marks,
+        baseline=baseline,
     )
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from mem_maniskill.eval.aggregate import (
-    BASELINE,
     RECOVERY_VIEWS,
     Estimate,
     PaperRow,
@@ -160,16 +159,16 @@ def markdown(s: Summaries, t: Tables, paper: dict[str, PaperRow]) -> str:
     if t.marks:
         md += ["Map quality after k actions (an episode that ended earlier: its last map):\n"]
         md += [_at_steps_table(t)]
-    md += [f"## Against view-only ({BASELINE}), paired by scene\n"]
+    md += [f"## Against view-only ({t.baseline}), paired by scene\n"]
     if t.paired:
         md += [
-            f"Per scene the method's mean over its trials minus {BASELINE}'s, then the mean "
+            f"Per scene the method's mean over its trials minus {t.baseline}'s, then the mean "
             "over scenes [95 % bootstrap CI over scenes]; higher / lower: scenes where the "
             "method's final map is better / worse.\n",
             _paired_table(t),
         ]
     else:
-        md += [f"No scene has episodes of both {BASELINE} and another method.\n"]
+        md += [f"No scene has episodes of both {t.baseline} and another method.\n"]
     if t.pushing:
         md += [
             "## Where the pushing gain goes\n",

@@ -119,6 +119,24 @@ def test_analysis_modes_are_labelled(tmp_path):
     assert "No scene has episodes of both pomdp-cnabu-view" in md  # no baseline here
 
 
+def test_without_pomdp_view_the_page_pairs_with_the_policys_own_views(tmp_path):
+    suite = Suite("rl", ("rl-cnabu-view", "rl-cnabu-push"), [1, 2], budget=3)
+    eps = {EpisodeKey("rl-cnabu-view", s, 0): _views(3) for s in (1, 2)}
+    for s, last in ((1, 0.45), (2, 0.25)):  # 0.33 for the views: +0.12 and -0.08
+        eps[EpisodeKey("rl-cnabu-push", s, 0)] = [
+            *_views(1),
+            step(2, "push", 0.3),
+            step(3, "view", last),
+        ]
+    report(write_folder(tmp_path, suite, eps))
+    md = (tmp_path / "rl.md").read_text()
+    assert "## Against view-only (rl-cnabu-view), paired by scene" in md
+    row = next(
+        line for line in md.splitlines() if line.startswith("| rl-cnabu-push | ") and "of 2" in line
+    )
+    assert "+0.020" in row and "1 / 1 of 2" in row
+
+
 @pytest.mark.parametrize("bad", ["../elsewhere", "no-such-method"])
 def test_unregistered_method_names_in_suite_json_are_refused(tmp_path, bad, capsys):
     folder = write_folder(tmp_path / "runs", SUITE, {})
