@@ -34,6 +34,12 @@ the two disagree)."""
 COLLISION_CHECKS: tuple[str, ...] = get_args(CollisionCheck)
 
 
+def check_collision_check(value: str, name: str = "check") -> None:
+    """ValueError naming the field `name` unless `value` is a `CollisionCheck`."""
+    if value not in COLLISION_CHECKS:
+        raise ValueError(f"{name}={value!r}: allowed {', '.join(COLLISION_CHECKS)}")
+
+
 @dataclass
 class ArmMove:
     """Outcome of planning one arm move for one environment."""
@@ -173,8 +179,7 @@ class MotionPlanner:
     ) -> ArmMove:
         """Plan a collision-free straight joint path from `current` [6] to an end-link pose;
         `check` "goal" tests only the goal configuration (`CollisionCheck`)."""
-        if check not in COLLISION_CHECKS:
-            raise ValueError(f"check={check!r}: allowed {', '.join(COLLISION_CHECKS)}")
+        check_collision_check(check)
         dev = self.kin[end_link].device
         current, pose = current.to(dev).float().view(6), pose.to(dev).float()
         candidates, reason = self.ik_candidates(current, pose, end_link)

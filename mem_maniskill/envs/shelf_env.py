@@ -80,19 +80,16 @@ def _check_state_rows(key: str, value: Any, rows: int, width: int) -> None:
         raise ValueError(f"{key}: zero quaternion (columns 3:7)")
 
 
-_HEAP = {"frozen": False}
-
-
 def _freeze_heap() -> None:
     """Once per process, after the first scene is built: collect, then move every object alive
     to the collector's permanent generation (`gc.freeze`). ManiSkill's reconfiguring reset
     runs `gc.collect()` (to release GPU memory), and scanning the modules, torch and the
     renderer each time was 0.24 s of a 0.45 s scene reset (measured); afterwards a reset's
-    collection scans only what was made since, and still frees each old scene."""
-    if not _HEAP["frozen"]:
+    collection scans only what was made since, and still frees each old scene. A heap frozen
+    already (by this or by the application) is left as it is."""
+    if gc.get_freeze_count() == 0:
         gc.collect()
         gc.freeze()
-        _HEAP["frozen"] = True
 
 
 class MEMShelfEnv(BaseEnv):

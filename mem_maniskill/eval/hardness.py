@@ -151,6 +151,8 @@ def hardness_records(
     settings = {"task": config_json(cfg), "grid": HARDNESS_GRID}
     cache = Path(cache) if cache else None
     known = _load_cache(cache, settings)
+    if cache:
+        cache.parent.mkdir(parents=True, exist_ok=True)
     env = None
     try:
         for seed in seeds:
@@ -158,7 +160,6 @@ def hardness_records(
                 env = env or make_shelf_env(obs_mode="none", task_config=cfg)
                 known[seed] = scene_hardness(env, seed, verdict_only=True)
                 if cache:
-                    cache.parent.mkdir(parents=True, exist_ok=True)
                     scenes = {str(k): asdict(v) for k, v in sorted(known.items())}
                     write_json_atomic(cache, {"settings": settings, "scenes": scenes})
             yield known[seed]

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mem_maniskill.geometry.push import PushConfig, approach_corridors, entry_headings
+from mem_maniskill.geometry.push import PushConfig, approach_corridors
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
@@ -72,8 +72,9 @@ def approach_clear(
     centres = grid.centers()[:, :, 0, :2]
     out = []
     for p in pushes:
-        yaw = entry_headings(torch.tensor(p.direction), push_config)[0]
-        entry, leave = approach_corridors(p.start, p.end, yaw, 0, push_config, shelf)
+        entry, leave = approach_corridors(
+            p.start, p.end, p.predicted_yaw(push_config), 0, push_config, shelf
+        )
         crossed = inside_polygon(centres, entry, cfg.pad) | inside_polygon(centres, leave, cfg.pad)
         stroke = _stroke_cells(p, push_config, centres)
         out.append(int((crossed & objects & ~stroke).sum()) <= cfg.max_cells)

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mem_maniskill.geometry.push import FAN_DEG, PushConfig, fan_angle
+from mem_maniskill.geometry.push import FAN_DEG, PushConfig, entry_headings, fan_angle
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 
@@ -39,6 +39,11 @@ class Push:
             self.start[0] + self.length * self.direction[0],
             self.start[1] + self.length * self.direction[1],
         )
+
+    def predicted_yaw(self, cfg: PushConfig) -> float:
+        """The gripper yaw a candidate is judged at (its swept volume, its ways in and out):
+        the first entry heading (`geometry.push.entry_headings`), with roll 0."""
+        return entry_headings(torch.tensor(self.direction), cfg)[0]
 
 
 @dataclass

@@ -33,7 +33,7 @@ import torch
 
 from mem_maniskill.cnabu.inference import PushPredictor
 from mem_maniskill.geometry.camera import look_at_pose
-from mem_maniskill.geometry.push import PushConfig, entry_headings, swept_volume
+from mem_maniskill.geometry.push import PushConfig, swept_volume
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
@@ -232,7 +232,7 @@ class ActionSelector:
         """What the gripper sweeps in each push (its first entry heading, roll 0)."""
         swept = []
         for push in pushes:
-            yaw = entry_headings(torch.tensor(push.direction), self.push_config)[0]
+            yaw = push.predicted_yaw(self.push_config)
             swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
         return swept
 

@@ -27,7 +27,7 @@ from mani_skill.utils.registration import register
 from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.collision import CollisionWorld
-from mem_maniskill.envs.motion import COLLISION_CHECKS, CollisionCheck
+from mem_maniskill.envs.motion import CollisionCheck, check_collision_check
 from mem_maniskill.envs.shelf_env import MEMShelfEnv
 from mem_maniskill.geometry.views import ViewSpace
 from mem_maniskill.mapping.belief import Belief
@@ -72,10 +72,7 @@ class NBVConfig:
     def validate(self) -> NBVConfig:
         self.obs.validate()
         self.reward.validate()
-        if self.camera_check not in COLLISION_CHECKS:
-            raise ValueError(
-                f"camera_check={self.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
-            )
+        check_collision_check(self.camera_check, "camera_check")
         return self
 
 

@@ -34,7 +34,7 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 from tqdm import tqdm
 
 from mem_maniskill.envs.config import ShelfTaskConfig, tasks_dir
-from mem_maniskill.envs.motion import COLLISION_CHECKS
+from mem_maniskill.envs.motion import CollisionCheck, check_collision_check
 from mem_maniskill.fileio import output_lock, write_json_atomic
 from mem_maniskill.rl.nbv_env import ENV_ID, NBVConfig
 from mem_maniskill.rl.observation import REWARDS
@@ -78,7 +78,7 @@ class TrainNBVConfig:
     """Views per training episode (default: the YAML's env_kwargs.budget)."""
     reward: str | None = None
     """'uncertainty' or 'privileged' (default: the YAML's env_kwargs.reward)."""
-    camera_check: str | None = None
+    camera_check: CollisionCheck | None = None
     """What the training envs' camera moves are collision-checked at: 'path' (exact) or
     'goal' (the goal configuration only, faster; `NBVConfig.camera_check`). Default: the
     YAML's env_kwargs.camera_check, else 'path'. The evaluation env always checks the path."""
@@ -111,10 +111,8 @@ class TrainNBVConfig:
                 raise ValueError(f"{name}={getattr(self, name)}: must be >= 1")
         if self.reward is not None and self.reward not in REWARDS:
             raise ValueError(f"reward={self.reward!r}: allowed {', '.join(REWARDS)}")
-        if self.camera_check is not None and self.camera_check not in COLLISION_CHECKS:
-            raise ValueError(
-                f"camera_check={self.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
-            )
+        if self.camera_check is not None:
+            check_collision_check(self.camera_check, "camera_check")
         if not Path(self.hyperparams).is_file():
             raise FileNotFoundError(f"hyperparams={self.hyperparams}: file not found")
         if self.warm_start is not None:
@@ -137,7 +135,7 @@ class Hyperparams:
     policy_kwargs: dict
     budget: int
     reward: str
-    camera_check: str = "path"
+    camera_check: CollisionCheck = "path"
     """Of the training envs (`NBVConfig.camera_check`)."""
 
 
@@ -173,7 +171,7 @@ def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
         policy_kwargs=policy_kwargs,
         budget=int(cfg.budget if cfg.budget is not None else env_kwargs.get("budget", 40)),
         reward=str(cfg.reward if cfg.reward is not None else env_kwargs.get("reward", REWARDS[0])),
-        camera_check=str(cfg.camera_check or env_kwargs.get("camera_check", "path")),
+        camera_check=cfg.camera_check or env_kwargs.get("camera_check", "path"),
     )
     if out.n_timesteps < 1:
         raise ValueError(f"n_timesteps={out.n_timesteps}: must be >= 1")
@@ -181,10 +179,7 @@ def load_hyperparams(cfg: TrainNBVConfig) -> Hyperparams:
         raise ValueError(f"budget={out.budget}: must be >= 1")
     if out.reward not in REWARDS:
         raise ValueError(f"reward={out.reward!r}: allowed {', '.join(REWARDS)}")
-    if out.camera_check not in COLLISION_CHECKS:
-        raise ValueError(
-            f"camera_check={out.camera_check!r}: allowed {', '.join(COLLISION_CHECKS)}"
-        )
+    check_collision_check(out.camera_check, "camera_check")
     return out
 
 
@@ -207,14 +202,14 @@ def make_nbv_env(
     reward: str,
     seeds: range | None = None,
     rng_seed: int = 0,
-    camera_check: str = "path",
+    camera_check: CollisionCheck = "path",
 ):
     """One CPU-sim NBV env in the standard Gymnasium API (unbatched numpy)."""
     from mani_skill.utils.wrappers.gymnasium import CPUGymWrapper
 
     import mem_maniskill  # noqa: F401  (registers the env in a fresh worker process)
 
-    nbv = NBVConfig(camera_check=camera_check)  # type: ignore[arg-type]
+    nbv = NBVConfig(camera_check=camera_check)
     env = CPUGymWrapper(gym.make(ENV_ID, reward=reward, nbv_config=nbv, max_episode_steps=budget))
     return SceneSeeds(env, seeds, rng_seed) if seeds is not None else env
 
