@@ -5,6 +5,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+from collections import OrderedDict
 from dataclasses import replace
 from typing import Any
 
@@ -38,6 +39,7 @@ from mem_maniskill.registration import MAX_EPISODE_STEPS
 CAMERA = WRIST_CAMERA
 # OpenGL camera axes (x right, y up, z back) -> OpenCV (x right, y down, z forward).
 _GL_TO_CV = torch.diag(torch.tensor([1.0, -1.0, -1.0, 1.0]))
+_LAYOUT_MEMO = 16  # scene layouts kept per env (`ShelfEnv._sampled_layout`)
 
 
 def _quat_to_matrix(raw_pose: torch.Tensor) -> torch.Tensor:
@@ -200,15 +202,27 @@ class MEMShelfEnv(BaseEnv):
         if "layout" in options:
             layouts = self._given_layouts(options["layout"])
         else:
-            layouts = [
-                sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
-                for i in range(self.num_envs)
-            ]
+            layouts = [self._sampled_layout(i) for i in range(self.num_envs)]
         self.shelf_scene = ShelfSceneBuilder(self, cfg)
         self.shelf_scene.build(layouts)
         if not hasattr(self, "_planner"):  # scene-independent: built once, not per rebuild
             self._static_world = static_collision_world(cfg, self.device)
             self._planner = MotionPlanner(self.device, self.motion_config)
+
+    def _sampled_layout(self, i: int) -> list[Placement]:
+        """Sub-scene i's layout, drawn from its episode seed (ManiSkill seeds the episode RNG
+        again after the scene is built, so nothing else reads the draws). The last
+        `_LAYOUT_MEMO` layouts are kept: `restore_scene` rebuilds one scene many times, and
+        drawing a layout costs about half of such a rebuild."""
+        memo = self.__dict__.setdefault("_layout_memo", OrderedDict())
+        seed = int(self._episode_seed[i])
+        if seed not in memo:
+            cfg = self.task_config
+            memo[seed] = sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
+            if len(memo) > _LAYOUT_MEMO:
+                memo.popitem(last=False)
+        memo.move_to_end(seed)
+        return list(memo[seed])
 
     def _given_layouts(self, layout) -> list[list[Placement]]:
         """`reset(options={"layout": ...})`: placements for env 0, or one list per env."""
@@ -318,8 +332,16 @@ class MEMShelfEnv(BaseEnv):
 
     # ------------------------------------------------------------------ state queries
     def _object_raw_poses(self) -> torch.Tensor:
-        """[B, slots, 7] current object poses."""
-        return torch.stack([a.pose.raw_pose for a in self.shelf_scene.objects], dim=1)
+        """[B, slots, 7] current object poses. The CPU sim's entities are read directly: the
+        same float32 values as `Actor.pose`, without building a `Pose` per actor, which took
+        a fifth of a push's time (the poses are read at every control step)."""
+        objects = self.shelf_scene.objects
+        if self.scene.gpu_sim_enabled:
+            return torch.stack([a.pose.raw_pose for a in objects], dim=1)
+        raw = np.array(
+            [[(*e.pose.p, *e.pose.q) for e in a._objs] for a in objects], dtype=np.float32
+        )  # [slots, B, 7]
+        return torch.from_numpy(raw).transpose(0, 1).to(self.device)
 
     def object_events(self) -> tuple[torch.Tensor, torch.Tensor]:
         """[B, slots] masks: objects off the board (fell or left it) and objects tipped over."""

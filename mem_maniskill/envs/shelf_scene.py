@@ -109,6 +109,7 @@ class ShelfSceneBuilder(SceneBuilder):
         self.objects: list[Actor] = []
         """One merged actor per object slot; slot j of env i holds layouts[i][j]."""
         self.layouts: list[list[Placement]] = []
+        self._active = torch.zeros((0, 0), dtype=torch.bool)  # `active_mask`, set by a build
 
     def build(self, layouts: list[list[Placement]]) -> None:
         """Static world and one object actor per slot, from one layout per env."""
@@ -160,6 +161,7 @@ class ShelfSceneBuilder(SceneBuilder):
                 per_env.append(b.build(name=f"object_{j}_env_{i}"))
             merged = Actor.merge(per_env, name=f"object_{j}")
             self.objects.append(merged)
+        self._active = torch.tensor([[j < len(lay) for j in range(slots)] for lay in layouts])
 
     def _add_parts(self, b: sapien.ActorBuilder, p: Placement) -> None:
         cls = p.shape
@@ -205,9 +207,9 @@ class ShelfSceneBuilder(SceneBuilder):
         )
 
     def active_mask(self) -> torch.Tensor:
-        """[num_envs, slots] True where the slot holds a real object."""
-        n = len(self.objects)
-        return torch.tensor([[j < len(lay) for j in range(n)] for lay in self.layouts])
+        """[num_envs, slots] True where the slot holds a real object (made once per build: the
+        env reads it at every control step)."""
+        return self._active.clone()
 
     def part_table(self, env: int) -> list[tuple[int, int, str, tuple, tuple]]:
         """(slot, label, kind, size, offset) for every (scaled) part of every object of env
