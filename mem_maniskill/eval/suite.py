@@ -245,9 +245,19 @@ def check_folder(out: Path, suite: Suite, rerun_changed: bool = False) -> None:
 
 
 def _settings(suite_json: dict, methods: tuple[str, ...]) -> dict:
-    """The shared settings of a suite.json, with the weights of `methods`."""
+    """The shared settings of a suite.json, with the weights of `methods`; an episode config
+    recorded before a field existed reads with that field's default."""
     weights = {m: suite_json.get("weights", {}).get(m) for m in methods}
-    return {**{k: suite_json.get(k) for k in SETTINGS}, "weights": weights}
+    return {**_with_defaults({k: suite_json.get(k) for k in SETTINGS}), "weights": weights}
+
+
+def _with_defaults(config: dict) -> dict:
+    """`config` with its "episode" config read back: a field added after it was recorded
+    reads with its default (and is then the same setting as that default now)."""
+    if not isinstance(config.get("episode"), dict):
+        return config
+    episode = config_from_dict(EpisodeConfig, config["episode"], "episode.")
+    return {**config, "episode": config_json(episode)}
 
 
 def config_difference(recorded: dict, current: dict, prefix: str = "") -> str | None:
@@ -325,7 +335,7 @@ def pending_episodes(out: Path, suite: Suite, rerun_changed: bool = False) -> Pe
                 todo.append(key)
                 broken += [why] if why else []
             continue
-        diff = config_difference(done.summary["config"], suite.episode_config(key))
+        diff = config_difference(_with_defaults(done.summary["config"]), suite.episode_config(key))
         if diff and rerun_changed:
             todo.append(key)
         elif diff:

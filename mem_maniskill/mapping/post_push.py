@@ -16,6 +16,7 @@ Two ways, both arrays in and arrays out:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Literal, get_args
 
@@ -23,9 +24,11 @@ import torch
 import torch.nn.functional as F
 
 from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.push_prior import RigidPushConfig, free_template
+from mem_maniskill.mapping.topdown import object_instances, top_down_maps
 
 PostPushBelief = Literal["model", "gated", "oracle"]
 """The map after an executed push: the push model's prediction as it is ("model"), the gated
@@ -234,3 +237,221 @@ def true_motion_belief(
         lam_dst = (slice(None), slice(None), *c.dst2)
         out.lam[lam_dst] = belief.lam[(slice(None), slice(None), *c.src2)]
     return out
+
+
+@dataclass(frozen=True)
+class PostPushTrack:
+    """Tracking the pushed objects in the frame taken after a push (`tracked_belief`): each
+    object of the pre-push map near the push is moved by the planar rigid motion (along and
+    across the stroke, and a yaw) that best explains that frame, or kept where it stood."""
+
+    enabled: bool = False
+    """Track (False: the post-push belief as `post_push_belief` makes it)."""
+    behind: int = 1
+    """Hypotheses start this many cells behind the object's place, against the stroke ..."""
+    beyond: int = 3
+    """... and end this many cells past the stroke's length along it."""
+    lateral: int = 3
+    """Cells across the stroke, either side."""
+    yaw_deg: tuple[float, ...] = (-30.0, -15.0, 0.0, 15.0, 30.0)
+    """Yaws about the object's centre that are tried (deg)."""
+    semantic_weight: float = 2.0
+    """Weight of a column whose seen label agrees (+) or disagrees (-) with the object's."""
+    min_gain: float = 10.0
+    """A move must explain the frame by this much more than staying put (score units:
+    voxels)."""
+    min_seen: int = 20
+    """Observed voxels and columns at the chosen place below which the object is left to
+    the post-push belief (the frame did not see it)."""
+
+    def validate(self, prefix: str = "post_push_track.") -> None:
+        for name in ("behind", "beyond", "lateral", "min_seen"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{prefix}{name}={getattr(self, name)}: must be >= 0")
+        if not self.yaw_deg or 0.0 not in self.yaw_deg:
+            raise ValueError(f"{prefix}yaw_deg={self.yaw_deg}: must contain 0")
+        if self.semantic_weight < 0 or self.min_gain < 0:
+            raise ValueError(f"{prefix}semantic_weight, min_gain: must be >= 0")
+
+
+@dataclass(frozen=True)
+class TrackedObject:
+    """What tracking decided for one object of the pre-push map."""
+
+    cells: int
+    """Its columns in the pre-push map."""
+    shift: tuple[float, float, float]
+    """The chosen motion: along and across the stroke (m) and yaw (deg); zeros: stayed."""
+    seen: int
+    """Observed voxels and columns at the chosen place."""
+    tracked: bool
+    """False: not seen enough, left to the post-push belief."""
+
+
+def _hypotheses(
+    cfg: PostPushTrack, length_cells: float, device: torch.device
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """[H] along (cells), across (cells), yaw (rad) of every hypothesis; index 0 is staying."""
+    along = torch.arange(-cfg.behind, int(math.ceil(length_cells)) + cfg.beyond + 1)
+    across = torch.arange(-cfg.lateral, cfg.lateral + 1)
+    yaw = torch.tensor([math.radians(y) for y in cfg.yaw_deg])
+    a, c, w = torch.meshgrid(along.float(), across.float(), yaw, indexing="ij")
+    a, c, w = a.flatten(), c.flatten(), w.flatten()
+    stay = ((a == 0) & (c == 0) & (w == 0)).nonzero()[0, 0]
+    order = torch.cat([stay[None], torch.arange(len(a))[torch.arange(len(a)) != stay]])
+    return a[order].to(device), c[order].to(device), w[order].to(device)
+
+
+def _moved(
+    ij: torch.Tensor, centre: torch.Tensor, t: torch.Tensor, yaw: torch.Tensor, inverse: bool
+) -> torch.Tensor:
+    """[H, N, 2] long: cells `ij` [N, 2] (float) under each motion (t [H, 2] cells, yaw [H]
+    about `centre` [2]) or, with `inverse`, under its inverse."""
+    c, s = torch.cos(yaw)[:, None], torch.sin(yaw)[:, None]
+    if inverse:
+        s = -s
+        r = ij[None] - centre - t[:, None]
+    else:
+        r = ij[None] - centre
+    x = c * r[..., 0] - s * r[..., 1]
+    y = s * r[..., 0] + c * r[..., 1]
+    out = torch.stack([x, y], -1) + centre
+    if not inverse:
+        out = out + t[:, None]
+    return torch.round(out).long()
+
+
+def _score(
+    own: torch.Tensor,
+    cells: torch.Tensor,
+    label: int,
+    evidence: Evidence,
+    motions: tuple[torch.Tensor, torch.Tensor],
+    cfg: PostPushTrack,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """[H] how well each motion of an object (voxels `own` [X, Y, Z], columns `cells` [X, Y])
+    explains the frame's evidence, and [H] how much of it the frame saw there."""
+    t, yaw = motions
+    occ, free = evidence.occupied[0], evidence.free[0]
+    sem = evidence.semantic[0]
+    shape = torch.tensor(own.shape, device=own.device)
+    vox = own.nonzero()  # [N, 3]
+    centre = cells.nonzero().float().mean(0)
+    dst = _moved(vox[:, :2].float(), centre, t, yaw, inverse=False)  # [H, N, 2]
+    inside = ((dst >= 0) & (dst < shape[:2])).all(-1)
+    dx, dy = dst[..., 0].clamp(0, shape[0] - 1), dst[..., 1].clamp(0, shape[1] - 1)
+    z = vox[:, 2].expand_as(dx)
+    o, f = occ[dx, dy, z] & inside, free[dx, dy, z] & inside
+    support = (o.float() - f.float()).sum(1)
+    # Where the object was and no longer is under the motion: seen free says it left.
+    src = _moved(vox[:, :2].float(), centre, t, yaw, inverse=True)
+    sx, sy = src[..., 0].clamp(0, shape[0] - 1), src[..., 1].clamp(0, shape[1] - 1)
+    inside_src = ((src >= 0) & (src < shape[:2])).all(-1)
+    left = ~(own[sx, sy, z] & inside_src)
+    here = (
+        free[vox[:, 0], vox[:, 1], vox[:, 2]].float() - occ[vox[:, 0], vox[:, 1], vox[:, 2]].float()
+    )
+    vacated = (left.float() * here[None]).sum(1)
+    col = cells.nonzero()
+    cdst = _moved(col.float(), centre, t, yaw, inverse=False)
+    cin = ((cdst >= 0) & (cdst < shape[:2])).all(-1)
+    seen_label = sem[cdst[..., 0].clamp(0, shape[0] - 1), cdst[..., 1].clamp(0, shape[1] - 1)]
+    seen_label = torch.where(cin, seen_label, torch.full_like(seen_label, -1))
+    agree = (seen_label == label).float() - ((seen_label >= 0) & (seen_label != label)).float()
+    score = support + vacated + cfg.semantic_weight * agree.sum(1)
+    seen = (o | f).sum(1) + (seen_label >= 0).sum(1)
+    return score, seen
+
+
+def tracked_belief(
+    before: Belief,
+    base: Belief,
+    evidence: Evidence,
+    push: tuple[tuple[float, float], tuple[float, float], float],
+    grid: GridSpec,
+    cfg: PostPushTrack,
+    rigid: RigidPushConfig | None = None,
+) -> tuple[Belief, list[TrackedObject]]:
+    """The post-push map `base` (one batch element) corrected by tracking: each object of the
+    pre-push map `before` (a connected region of one label, `topdown.object_instances`)
+    whose columns `base` changed is placed where the frame after the push (`evidence`, not
+    yet fused) puts it: its pre-push columns moved by the best planar rigid motion of the
+    push `(start, direction, length)`'s frame, the cells it left free, or its pre-push
+    columns kept where the best is staying. Objects the frame did not see keep `base`."""
+    rigid = rigid or RigidPushConfig()
+    dev = before.alpha.device
+    maps = top_down_maps(before)
+    inst = torch.from_numpy(
+        object_instances(maps, rigid.occupied_threshold, rigid.min_instance_cells)
+    ).to(dev)
+    changed = (
+        (base.alpha[0] != before.alpha[0]).any(-1)
+        | (base.beta[0] != before.beta[0]).any(-1)
+        | (base.lam[0] != before.lam[0]).any(0)
+    )
+    occupied = before.occupancy_prob()[0] > rigid.occupied_threshold
+    labels = torch.from_numpy(maps["labels"]).to(dev)
+    d = torch.tensor(push[1], dtype=torch.float32, device=dev)
+    perp = torch.stack([-d[1], d[0]])
+    along, across, yaw = _hypotheses(cfg, push[2] / grid.voxel_size, dev)
+    t = along[:, None] * d + across[:, None] * perp
+    out = base.clone()
+    template = free_template(before, 0, rigid, maps)
+    report, writes = [], []
+    for k in inst[changed].unique().tolist():
+        if k == 0:
+            continue
+        cells = inst == k
+        own = occupied & cells[..., None]
+        if not own.any():
+            continue
+        label = int(labels[cells][0])
+        score, seen = _score(own, cells, label, evidence, (t, yaw), cfg)
+        best = int(score.argmax())
+        if score[best] - score[0] < cfg.min_gain:
+            best = 0
+        ok = int(seen[best]) >= cfg.min_seen
+        shift = (
+            round(float(along[best]) * grid.voxel_size, 3),
+            round(float(across[best]) * grid.voxel_size, 3),
+            round(math.degrees(float(yaw[best])), 1),
+        )
+        report.append(TrackedObject(int(cells.sum()), shift, int(seen[best]), ok))
+        if ok:
+            writes.append((cells, t[best : best + 1], yaw[best : best + 1]))
+    _write_tracked(before, out, writes, template)
+    return out, report
+
+
+def _write_tracked(before: Belief, out: Belief, writes, template) -> None:
+    """Into `out` (in place): every tracked object's cells first become the free template
+    (the prior without one), then its pre-push columns are written where its motion takes
+    them."""
+    if not writes:
+        return
+    if template is None:
+        template = (
+            torch.ones_like(before.alpha[0, 0, 0]),
+            torch.ones_like(before.beta[0, 0, 0]),
+            torch.ones_like(before.lam[0, :, 0, 0]),
+        )
+    for cells, _, _ in writes:
+        out.alpha[0][cells], out.beta[0][cells] = template[0], template[1]
+        out.lam[0][:, cells] = template[2][:, None]
+    x, y = before.alpha.shape[1:3]
+    for cells, t, yaw in writes:
+        src = cells.nonzero()
+        centre = src.float().mean(0)
+        # Every target cell whose preimage is one of the object's cells (no holes on yaw).
+        every = (
+            torch.stack(torch.meshgrid(torch.arange(x), torch.arange(y), indexing="ij"), -1)
+            .reshape(-1, 2)
+            .to(src.device)
+        )
+        pre = _moved(every.float(), centre, t, yaw, inverse=True)[0]
+        ok = ((pre >= 0) & (pre < torch.tensor([x, y], device=src.device))).all(-1)
+        ok &= cells[pre[:, 0].clamp(0, x - 1), pre[:, 1].clamp(0, y - 1)]
+        dst, pre = every[ok], pre[ok]
+        out.alpha[0][dst[:, 0], dst[:, 1]] = before.alpha[0][pre[:, 0], pre[:, 1]]
+        out.beta[0][dst[:, 0], dst[:, 1]] = before.beta[0][pre[:, 0], pre[:, 1]]
+        out.lam[0][:, dst[:, 0], dst[:, 1]] = before.lam[0][:, pre[:, 0], pre[:, 1]]

@@ -36,7 +36,13 @@ from mem_maniskill.envs.privileged import oracle_post_push_belief, scene_parts
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.post_push import POST_PUSH_BELIEFS, PostPushBelief, PostPushGate
+from mem_maniskill.mapping.post_push import (
+    POST_PUSH_BELIEFS,
+    PostPushBelief,
+    PostPushGate,
+    PostPushTrack,
+    tracked_belief,
+)
 from mem_maniskill.planning.approach import ApproachConfig, approach_clear
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import (
@@ -150,6 +156,11 @@ class EpisodeConfig:
     them fresh instead of arguing with the pre-push evidence; push candidates are still
     scored on the predicted belief. None: the predicted belief becomes the map as it is.
     Not applied to the oracle's map."""
+    post_push_track: PostPushTrack = field(default_factory=PostPushTrack)
+    """With `enabled`: the frame on the way out (`post_push_look`) also places the objects
+    the push may have moved: each is moved by the rigid motion that best explains that frame,
+    or kept where it stood (`mapping.post_push.tracked_belief`), before the frame is fused.
+    Not applied to the oracle's map."""
     policy: Path | None = None
     """NBV policy of the RL methods (SAC, uncertainty reward; default: the shipped
     assets/weights/nbv_sac.zip)."""
@@ -203,6 +214,11 @@ class EpisodeConfig:
                 f"{', '.join(POST_PUSH_BELIEFS)}"
             )
         self.post_push_gate.validate()
+        self.post_push_track.validate()
+        if self.post_push_track.enabled and not self.post_push_look:
+            raise ValueError(
+                "post_push_track.enabled=True: needs post_push_look=True (the frame it tracks in)"
+            )
         if self.post_push_forget is not None and not 0.0 < self.post_push_forget < 1.0:
             raise ValueError(f"post_push_forget={self.post_push_forget}: allowed (0, 1) or None")
         if not (8 <= self.camera_width <= 4096 and 8 <= self.camera_height <= 4096):
@@ -440,7 +456,7 @@ class _Episode:
         res = self.u.execute_push(
             p.start, p.direction, p.length, on_step=on_waypoint, step_env=self.env
         )[0]
-        forget = self.cfg.post_push_forget
+        forget, before = self.cfg.post_push_forget, self.belief
         if parts is not None:
             self.belief = oracle_post_push_belief(self.u, self.belief, self.grid, parts)
         elif forget is not None:
@@ -448,9 +464,13 @@ class _Episode:
         else:
             self.belief = option.belief
         if self.cfg.post_push_look:
-            _, self.belief = observed_update(
-                self.u, self.updater, self.belief, self.fusion, self.cfg.device
-            )
+            evidence = self.u.observe(self.grid, self.fusion, self.cfg.device)
+            if self.cfg.post_push_track.enabled and parts is None:
+                stroke = (p.start, p.direction, p.length)
+                self.belief, _ = tracked_belief(
+                    before, self.belief, evidence, stroke, self.grid, self.cfg.post_push_track
+                )
+            self.belief = self.updater.update(self.belief, evidence)
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved

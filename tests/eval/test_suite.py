@@ -25,6 +25,7 @@ from mem_maniskill.eval.suite import (
     read_suite,
 )
 from mem_maniskill.fileio import LOCK_NAME
+from mem_maniskill.mapping.post_push import PostPushTrack
 from mem_maniskill.planning.loop import METHODS, EpisodeConfig, episode_seed
 
 PAPER_ROWS = {
@@ -195,6 +196,14 @@ def test_a_folder_keeps_one_suite_s_settings(tmp_path):
         with pytest.raises(ValueError, match=rf"other settings \({diff}.*--rerun-changed"):
             check_folder(tmp_path, replace(first, **change))
         check_folder(tmp_path, replace(first, **change), rerun_changed=True)
+    # A config recorded before a field existed reads with the field's default.
+    recorded = json.loads((tmp_path / "suite.json").read_text())
+    del recorded["episode"]["post_push_track"]
+    (tmp_path / "suite.json").write_text(json.dumps(recorded))
+    check_folder(tmp_path, first)
+    with pytest.raises(ValueError, match="episode.post_push_track.enabled: False recorded"):
+        track = replace(first.episode, post_push_track=PostPushTrack(enabled=True))
+        check_folder(tmp_path, replace(first, episode=track))
     # The weights a method loads are part of its settings.
     recorded = json.loads((tmp_path / "suite.json").read_text())
     recorded["weights"]["rl-cnabu-view"]["policy"] = "0123456789abcdef"

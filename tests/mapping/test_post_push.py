@@ -7,14 +7,17 @@ import pytest
 import torch
 
 from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import BOX, Primitives, ground_truth
 from mem_maniskill.mapping.post_push import (
     PostPushGate,
+    PostPushTrack,
     affected_columns,
     gated_belief,
     moved_instances,
     object_motions,
+    tracked_belief,
     true_motion_belief,
 )
 from mem_maniskill.mapping.push_prior import rigid_push
@@ -132,3 +135,50 @@ def test_gate_settings_are_checked():
         PostPushGate(source="net").validate()
     with pytest.raises(ValueError, match="margin=-1"):
         PostPushGate(margin=-1).validate()
+
+
+def _frame(prims: Primitives, seen: torch.Tensor) -> Evidence:
+    """What a frame of the scene `prims` says in the columns `seen` [X, Y]: their occupied and
+    free voxels and top-down labels (nothing elsewhere)."""
+    gt = ground_truth(prims, GRID)
+    s3 = seen[..., None].expand_as(gt.occupancy)
+    return Evidence(
+        (gt.occupancy & s3)[None],
+        (~gt.occupancy & s3)[None],
+        torch.where(seen, gt.semantics, torch.full_like(gt.semantics, -1))[None],
+    )
+
+
+def test_tracking_moves_a_pushed_object_to_where_the_frame_sees_it():
+    before = _boxes([_pose(0.0, 0.8), _pose(0.2, 0.8)])
+    after = _boxes([_pose(0.0, 0.86), _pose(0.2, 0.8)])  # A pushed 6 cm along +y
+    pre = _exact(before)
+    near = torch.zeros(GRID.shape[:2], dtype=torch.bool)
+    near[30:50, 0:30] = True  # A's columns and around: what the post-push belief forgot
+    base = pre.with_columns_forgotten(near[None])
+    stroke = ((0.0, 0.74), (0.0, 1.0), 0.06)
+    cfg = PostPushTrack(enabled=True)
+    out, report = tracked_belief(pre, base, _frame(after, near), stroke, GRID, cfg)
+    truth = ground_truth(after, GRID)
+    assert len(report) == 1 and report[0].tracked  # A only: B's columns did not change
+    assert report[0].shift == pytest.approx((0.06, 0.0, 0.0))
+    assert torch.equal(out.semantic_map()[0][near], truth.semantics[near])
+    assert torch.equal(out.occupancy_map()[0][near], truth.occupancy[near])
+    assert torch.equal(out.alpha[0][~near], base.alpha[0][~near])  # elsewhere: the base map
+
+    # Seen where it stood: its pre-push columns come back.
+    out, report = tracked_belief(pre, base, _frame(before, near), stroke, GRID, cfg)
+    assert report[0].tracked and report[0].shift == (0.0, 0.0, 0.0)
+    a_cells = pre.semantic_map()[0] == 3
+    assert torch.equal(out.alpha[0][a_cells], pre.alpha[0][a_cells])
+    # Not seen at all: the base map stays.
+    unseen = torch.zeros_like(near)
+    out, report = tracked_belief(pre, base, _frame(after, unseen), stroke, GRID, cfg)
+    assert not report[0].tracked and torch.equal(out.alpha, base.alpha)
+
+
+def test_track_settings_are_checked():
+    with pytest.raises(ValueError, match="yaw_deg"):
+        PostPushTrack(yaw_deg=(10.0, 20.0)).validate()
+    with pytest.raises(ValueError, match="lateral=-1"):
+        PostPushTrack(lateral=-1).validate()

@@ -13,7 +13,8 @@ from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
-from mem_maniskill.mapping.post_push import PostPushGate
+from mem_maniskill.mapping.post_push import PostPushGate, PostPushTrack
+from mem_maniskill.planning import loop
 from mem_maniskill.planning.approach import ApproachConfig
 from mem_maniskill.planning.loop import (
     METHODS,
@@ -116,6 +117,33 @@ def test_push_is_chosen_when_the_view_margin_is_tiny(shelf_env):
     assert again.steps[k].certainty < log.steps[k].certainty - 1e-3
 
 
+def test_tracking_places_the_objects_in_the_frame_on_the_way_out(shelf_env, monkeypatch):
+    """With tracking the push is the same (candidates are scored without the frame); the
+    frame is tracked in before it is fused, and the objects it places change the map."""
+    cfg = replace(
+        _fast(delta_view=1e-6, push_candidates=2), post_push_forget=0.3, post_push_look=True
+    )
+    log, _, after = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", cfg)
+    calls, real = [], loop.tracked_belief
+
+    def spy(before, base, evidence, stroke, grid, track):
+        out, report = real(before, base, evidence, stroke, grid, track)
+        calls.append((before.clone(), evidence, report))
+        return out, report
+
+    monkeypatch.setattr(loop, "tracked_belief", spy)
+    tracked = replace(cfg, post_push_track=PostPushTrack(enabled=True))
+    log_t, before_t, after_t = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", tracked)
+    k = [s.kind for s in log.steps].index("push")
+    assert log_t.steps[k].push == log.steps[k].push
+    assert len(calls) == 1
+    pre, evidence, report = calls[0]
+    assert torch.equal(pre.alpha, before_t.alpha)  # tracked from the pre-push map
+    assert evidence.occupied.any() and (evidence.semantic >= 0).any()  # a real frame
+    assert any(r.tracked for r in report)
+    assert not torch.equal(after_t.alpha, after.alpha)
+
+
 def test_post_push_beliefs_gated_and_oracle(shelf_env):
     """Gated: the map after the push keeps the pre-push belief exactly wherever the push
     cannot reach. Oracle (privileged analysis): scored as gated, so the same push; its map is
@@ -193,6 +221,8 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(post_push_belief="true").validate()
     with pytest.raises(ValueError, match=r"post_push_gate.soften=1.5: allowed \[0, 1\]"):
         EpisodeConfig(post_push_gate=PostPushGate(soften=1.5)).validate()
+    with pytest.raises(ValueError, match="post_push_track.enabled=True: needs post_push_look"):
+        EpisodeConfig(post_push_track=PostPushTrack(enabled=True), post_push_look=False).validate()
     with pytest.raises(ValueError, match="approach.max_cells=-1"):
         EpisodeConfig(approach=ApproachConfig(max_cells=-1)).validate()
     assert METHODS["pomdp-cnabu-push-oracle"].post_push_oracle
