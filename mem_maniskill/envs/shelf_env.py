@@ -219,9 +219,9 @@ class MEMShelfEnv(BaseEnv):
         if seed not in memo:
             cfg = self.task_config
             memo[seed] = sample_layout(self._batched_episode_rng[i], cfg.shelf, cfg.scene)
-            if len(memo) > _LAYOUT_MEMO:
-                memo.popitem(last=False)
         memo.move_to_end(seed)
+        while len(memo) > _LAYOUT_MEMO:
+            memo.popitem(last=False)
         return list(memo[seed])
 
     def _given_layouts(self, layout) -> list[list[Placement]]:

@@ -72,17 +72,21 @@ class PostPushGate:
             raise ValueError(f"{prefix}soften={self.soften}: allowed [0, 1]")
 
 
+def changed_columns(before: Belief, after: Belief) -> torch.Tensor:
+    """[B, X, Y] bool: the columns in which any Beta or Dirichlet parameter differs."""
+    return (
+        (after.alpha != before.alpha).any(-1)
+        | (after.beta != before.beta).any(-1)
+        | (after.lam != before.lam).any(1)
+    )
+
+
 def affected_columns(
     before: Belief, rigid: Belief, swept: torch.Tensor, margin: int
 ) -> torch.Tensor:
     """[B, X, Y] bool: the columns a push can change. `rigid`: `rigid_push` of `before`;
     `swept` [B, X, Y]: the tool's swept cells. Both grown by `margin` cells."""
-    moved = (
-        (rigid.alpha != before.alpha).any(-1)
-        | (rigid.beta != before.beta).any(-1)
-        | (rigid.lam != before.lam).any(1)
-        | swept.to(before.alpha.device)
-    )
+    moved = changed_columns(before, rigid) | swept.to(before.alpha.device)
     if margin == 0:
         return moved
     k = 2 * margin + 1
@@ -192,6 +196,21 @@ def _carry(
     )
 
 
+def _vacated_column(
+    belief: Belief, i: int, cfg: RigidPushConfig | None, maps: dict | None = None
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What a cell an object left becomes in batch element `i`: the free template
+    (`push_prior.free_template`), or the uniform prior where the map has none."""
+    t = free_template(belief, i, cfg, maps)
+    if t is not None:
+        return t
+    return (
+        torch.ones_like(belief.alpha[i, 0, 0]),
+        torch.ones_like(belief.beta[i, 0, 0]),
+        torch.ones_like(belief.lam[i, :, 0, 0]),
+    )
+
+
 def true_motion_belief(
     belief: Belief,
     grid: GridSpec,
@@ -224,10 +243,7 @@ def true_motion_belief(
         vacated2 |= cells
         carried.append(_carry(own, cells, still, motions[k], grid))
     for i in range(belief.alpha.shape[0]):
-        t = free_template(belief, i, cfg)
-        if t is None:
-            t = tuple(torch.ones_like(v) for v in (belief.alpha[i, 0, 0], belief.beta[i, 0, 0]))
-            t += (torch.ones_like(belief.lam[i, :, 0, 0]),)
+        t = _vacated_column(belief, i, cfg)
         out.alpha[i] = torch.where(vacated3, t[0], out.alpha[i])
         out.beta[i] = torch.where(vacated3, t[1], out.beta[i])
         out.lam[i] = torch.where(vacated2, t[2][:, None, None], out.lam[i])
@@ -321,6 +337,13 @@ def _moved(
     return torch.round(out).long()
 
 
+def _on_grid(ij: torch.Tensor, shape: torch.Tensor) -> tuple[torch.Tensor, tuple]:
+    """Cells `ij` [..., 2]: the mask of those on the (x, y) grid `shape` [2], and their
+    indices clamped onto it (read them only where the mask holds)."""
+    inside = ((ij >= 0) & (ij < shape)).all(-1)
+    return inside, (ij[..., 0].clamp(0, shape[0] - 1), ij[..., 1].clamp(0, shape[1] - 1))
+
+
 def _score(
     own: torch.Tensor,
     cells: torch.Tensor,
@@ -332,31 +355,23 @@ def _score(
     """[H] how well each motion of an object (voxels `own` [X, Y, Z], columns `cells` [X, Y])
     explains the frame's evidence, and [H] how much of it the frame saw there."""
     t, yaw = motions
-    occ, free = evidence.occupied[0], evidence.free[0]
-    sem = evidence.semantic[0]
-    shape = torch.tensor(own.shape, device=own.device)
+    occ, free, sem = evidence.occupied[0], evidence.free[0], evidence.semantic[0]
+    shape = torch.tensor(own.shape[:2], device=own.device)
     vox = own.nonzero()  # [N, 3]
+    xy, z = vox[:, :2].float(), vox[:, 2]
     centre = cells.nonzero().float().mean(0)
-    dst = _moved(vox[:, :2].float(), centre, t, yaw, inverse=False)  # [H, N, 2]
-    inside = ((dst >= 0) & (dst < shape[:2])).all(-1)
-    dx, dy = dst[..., 0].clamp(0, shape[0] - 1), dst[..., 1].clamp(0, shape[1] - 1)
-    z = vox[:, 2].expand_as(dx)
+    # Where the motion takes the object: seen occupied supports it, seen free refutes it.
+    inside, (dx, dy) = _on_grid(_moved(xy, centre, t, yaw, inverse=False), shape)
     o, f = occ[dx, dy, z] & inside, free[dx, dy, z] & inside
     support = (o.float() - f.float()).sum(1)
     # Where the object was and no longer is under the motion: seen free says it left.
-    src = _moved(vox[:, :2].float(), centre, t, yaw, inverse=True)
-    sx, sy = src[..., 0].clamp(0, shape[0] - 1), src[..., 1].clamp(0, shape[1] - 1)
-    inside_src = ((src >= 0) & (src < shape[:2])).all(-1)
-    left = ~(own[sx, sy, z] & inside_src)
-    here = (
-        free[vox[:, 0], vox[:, 1], vox[:, 2]].float() - occ[vox[:, 0], vox[:, 1], vox[:, 2]].float()
-    )
+    inside, (sx, sy) = _on_grid(_moved(xy, centre, t, yaw, inverse=True), shape)
+    left = ~(own[sx, sy, z] & inside)
+    here = free[vox.unbind(-1)].float() - occ[vox.unbind(-1)].float()
     vacated = (left.float() * here[None]).sum(1)
-    col = cells.nonzero()
-    cdst = _moved(col.float(), centre, t, yaw, inverse=False)
-    cin = ((cdst >= 0) & (cdst < shape[:2])).all(-1)
-    seen_label = sem[cdst[..., 0].clamp(0, shape[0] - 1), cdst[..., 1].clamp(0, shape[1] - 1)]
-    seen_label = torch.where(cin, seen_label, torch.full_like(seen_label, -1))
+    # The labels the frame sees on the moved columns.
+    inside, (cx, cy) = _on_grid(_moved(cells.nonzero().float(), centre, t, yaw, False), shape)
+    seen_label = torch.where(inside, sem[cx, cy], torch.full_like(sem[cx, cy], -1))
     agree = (seen_label == label).float() - ((seen_label >= 0) & (seen_label != label)).float()
     score = support + vacated + cfg.semantic_weight * agree.sum(1)
     seen = (o | f).sum(1) + (seen_label >= 0).sum(1)
@@ -384,19 +399,13 @@ def tracked_belief(
     inst = torch.from_numpy(
         object_instances(maps, rigid.occupied_threshold, rigid.min_instance_cells)
     ).to(dev)
-    changed = (
-        (base.alpha[0] != before.alpha[0]).any(-1)
-        | (base.beta[0] != before.beta[0]).any(-1)
-        | (base.lam[0] != before.lam[0]).any(0)
-    )
+    changed = changed_columns(before, base)[0]
     occupied = before.occupancy_prob()[0] > rigid.occupied_threshold
     labels = torch.from_numpy(maps["labels"]).to(dev)
     d = torch.tensor(push[1], dtype=torch.float32, device=dev)
     perp = torch.stack([-d[1], d[0]])
     along, across, yaw = _hypotheses(cfg, push[2] / grid.voxel_size, dev)
     t = along[:, None] * d + across[:, None] * perp
-    out = base.clone()
-    template = free_template(before, 0, rigid, maps)
     report, writes = [], []
     for k in inst[changed].unique().tolist():
         if k == 0:
@@ -419,39 +428,27 @@ def tracked_belief(
         report.append(TrackedObject(int(cells.sum()), shift, int(seen[best]), ok))
         if ok:
             writes.append((cells, t[best : best + 1], yaw[best : best + 1]))
-    _write_tracked(before, out, writes, template)
-    return out, report
+    return _write_tracked(before, base, writes, _vacated_column(before, 0, rigid, maps)), report
 
 
-def _write_tracked(before: Belief, out: Belief, writes, template) -> None:
-    """Into `out` (in place): every tracked object's cells first become the free template
-    (the prior without one), then its pre-push columns are written where its motion takes
-    them."""
-    if not writes:
-        return
-    if template is None:
-        template = (
-            torch.ones_like(before.alpha[0, 0, 0]),
-            torch.ones_like(before.beta[0, 0, 0]),
-            torch.ones_like(before.lam[0, :, 0, 0]),
-        )
+def _write_tracked(before: Belief, base: Belief, writes, vacated) -> Belief:
+    """`base` with every tracked object's cells first `vacated` (alpha, beta, lam of a free
+    column), then its pre-push columns written where its motion takes them."""
+    out = base.clone()
     for cells, _, _ in writes:
-        out.alpha[0][cells], out.beta[0][cells] = template[0], template[1]
-        out.lam[0][:, cells] = template[2][:, None]
+        out.alpha[0][cells], out.beta[0][cells] = vacated[0], vacated[1]
+        out.lam[0][:, cells] = vacated[2][:, None]
     x, y = before.alpha.shape[1:3]
+    shape = torch.tensor([x, y], device=before.alpha.device)
+    # Every target cell whose preimage is one of the object's cells (no holes on yaw).
+    every = torch.cartesian_prod(torch.arange(x), torch.arange(y)).to(before.alpha.device)
     for cells, t, yaw in writes:
-        src = cells.nonzero()
-        centre = src.float().mean(0)
-        # Every target cell whose preimage is one of the object's cells (no holes on yaw).
-        every = (
-            torch.stack(torch.meshgrid(torch.arange(x), torch.arange(y), indexing="ij"), -1)
-            .reshape(-1, 2)
-            .to(src.device)
-        )
+        centre = cells.nonzero().float().mean(0)
         pre = _moved(every.float(), centre, t, yaw, inverse=True)[0]
-        ok = ((pre >= 0) & (pre < torch.tensor([x, y], device=src.device))).all(-1)
-        ok &= cells[pre[:, 0].clamp(0, x - 1), pre[:, 1].clamp(0, y - 1)]
+        inside, clamped = _on_grid(pre, shape)
+        ok = inside & cells[clamped]
         dst, pre = every[ok], pre[ok]
         out.alpha[0][dst[:, 0], dst[:, 1]] = before.alpha[0][pre[:, 0], pre[:, 1]]
         out.beta[0][dst[:, 0], dst[:, 1]] = before.beta[0][pre[:, 0], pre[:, 1]]
         out.lam[0][:, dst[:, 0], dst[:, 1]] = before.lam[0][:, pre[:, 0], pre[:, 1]]
+    return out

@@ -302,16 +302,8 @@ def view_update(
     move = u.move_camera(position[None], target[None], on_waypoint=on_waypoint, step_env=step_env)
     if not move[0].feasible:
         return ViewOutcome(move[0], None, belief)
-    return ViewOutcome(move[0], *observed_update(u, updater, belief, fusion, device))
-
-
-def observed_update(
-    u, updater: ClassicalUpdater | CNABUUpdater, belief: Belief, fusion: FusionConfig, device: str
-) -> tuple[Evidence, Belief]:
-    """The wrist camera's current frame fused on the updater's grid, and `belief` updated
-    by it: what a view adds, wherever the arm stands."""
     evidence = u.observe(updater.grid, fusion, device)
-    return evidence, updater.update(belief, evidence)
+    return ViewOutcome(move[0], evidence, updater.update(belief, evidence))
 
 
 def _round(v: torch.Tensor | list | tuple, n: int = 4) -> list[float]:

@@ -8,8 +8,10 @@ import weakref
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch
 
 import mem_maniskill  # noqa: F401
+from mem_maniskill.envs import skills
 from mem_maniskill.envs.catalogue import CATALOGUE, NUM_CLASSES, object_class
 from mem_maniskill.envs.config import SceneDistribution, ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement, coverage, footprints_overlap, sample_layout
@@ -51,6 +53,34 @@ def test_scene_is_deterministic_per_seed(shelf_env):
     c = u.scene_objects()
     assert a == c and a != b
     assert 15 <= len(a) <= 30
+
+
+def test_a_kept_layout_is_the_one_drawn_afresh(shelf_env, monkeypatch):
+    """Rebuilding a scene reuses its layout; the same seed drawn again after the layout was
+    dropped (a memo of one) gives the same placements."""
+    from mem_maniskill.envs import shelf_env as module
+
+    u = shelf_env.unwrapped
+    shelf_env.reset(seed=11)
+    kept = list(u.shelf_scene.layouts[0])
+    monkeypatch.setattr(module, "_LAYOUT_MEMO", 1)
+    shelf_env.reset(seed=12)  # drops seed 11's layout
+    assert list(u._layout_memo) == [12]
+    shelf_env.reset(seed=11)
+    assert u.shelf_scene.layouts[0] == kept
+
+
+def test_object_poses_and_slots_read_as_the_actors_give_them(shelf_env):
+    """The env's fast read of the object poses is ManiSkill's `Actor.pose`, value for value;
+    the active slots are the layout's."""
+    u = shelf_env.unwrapped
+    shelf_env.reset(seed=3)
+    skills.drive(u, u.agent.robot.get_qpos())  # the poses after a control step of physics
+    actors = torch.stack([a.pose.raw_pose for a in u.shelf_scene.objects], dim=1)
+    assert torch.equal(u._object_raw_poses(), actors)
+    active = u.shelf_scene.active_mask()
+    assert active.shape == actors.shape[:2] and int(active.sum()) == len(u.shelf_scene.layouts[0])
+    assert active[0, : len(u.shelf_scene.layouts[0])].all()
 
 
 def test_settled_objects_rest_upright_on_the_board_without_overlap(shelf_env):
