@@ -22,6 +22,7 @@ from mem_maniskill.eval.push_eval import EvalPushConfig
 from mem_maniskill.eval.report import ReportConfig
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
+from mem_maniskill.eval.sequences import RecordSequencesConfig
 from mem_maniskill.parallel import end_workers_on_sigterm
 from mem_maniskill.rl.train import TrainNBVConfig
 
@@ -162,6 +163,13 @@ def generate(cfg: GenerateConfig) -> None:
     print(json.dumps({"out": str(cfg.out), **manifest["counts"], "complete": manifest["complete"]}))
 
 
+def record_sequences(cfg: RecordSequencesConfig) -> None:
+    from mem_maniskill.eval.sequences import record_sequences as run
+
+    manifest = run(cfg)
+    print(json.dumps({"out": str(cfg.out), **manifest["counts"], "complete": manifest["complete"]}))
+
+
 def train_cnabu(cfg: TrainConfig) -> None:
     from mem_maniskill.cnabu.train import train
 
@@ -270,6 +278,7 @@ COMMANDS = {
     "scenes-hard": (ScenesHardConfig, scenes_hard),
     "demo": (DemoConfig, demo),
     "generate": (GenerateConfig, generate),
+    "record-sequences": (RecordSequencesConfig, record_sequences),
     "train-cnabu": (TrainConfig, train_cnabu),
     "train-nbv": (TrainNBVConfig, train_nbv),
     "eval-belief": (EvalBeliefConfig, eval_belief),

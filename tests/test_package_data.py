@@ -24,6 +24,7 @@ DATA_FILES = [
     "tasks/benchmark/paper_values.yaml",
     "tasks/benchmark/informed_25.yaml",
     "tasks/benchmark/val_informed.yaml",
+    "tasks/benchmark/val_views.yaml",
     "assets/shapes/cylinder.obj",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",

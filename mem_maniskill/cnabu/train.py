@@ -90,10 +90,12 @@ class TrainConfig:
     push_base: Literal["rigid", "prior"] = "rigid"
     """push: "rigid" learns a correction of the rigid push prediction (`mapping.push_prior`);
     "prior" predicts freely and blends with the pre-push belief (the first shipped model)."""
-    select: Literal["val_loss", "sem_miou"] = "val_loss"
+    select: Literal["val_loss", "sem_miou", "gain"] = "val_loss"
     """What makes a checkpoint the best one (and what early stopping waits for): the lowest
-    validation loss, or the highest validation semantic mIoU of the model (push: after the
-    push). The evidential loss keeps falling while the push model's mIoU peaks early."""
+    validation loss, the highest validation semantic mIoU of the model (push: after the
+    push), or (push) "gain": the highest of the lesser of its occupancy and semantic mIoU
+    gains over the better of the rigid prediction and the "nothing moved" prior. The
+    evidential loss keeps falling while the push model's semantic mIoU peaks early."""
     patience: int = 4
     """Stop after this many epochs without a better `select` value."""
     resume: bool = False
@@ -118,8 +120,10 @@ class TrainConfig:
             raise ValueError(f"lr={self.lr}: must be a positive number")
         if self.model not in ("obs", "push"):
             raise ValueError(f"model={self.model!r}: allowed 'obs', 'push'")
-        if self.select not in ("val_loss", "sem_miou"):
-            raise ValueError(f"select={self.select!r}: allowed 'val_loss', 'sem_miou'")
+        if self.select not in ("val_loss", "sem_miou", "gain"):
+            raise ValueError(f"select={self.select!r}: allowed 'val_loss', 'sem_miou', 'gain'")
+        if self.select == "gain" and self.model != "push":
+            raise ValueError("select='gain': only for model='push' (gains over its baselines)")
         if self.push_base not in ("rigid", "prior"):
             raise ValueError(f"push_base={self.push_base!r}: allowed 'rigid', 'prior'")
 
@@ -310,10 +314,13 @@ class ObsTask:
 
     @torch.no_grad()
     def metrics(self) -> dict:
-        """Mean metrics after 10 recursive updates, for the model and for classical fusion."""
+        """Mean metrics after 10 recursive updates, for the model and for classical fusion;
+        on longer validation sequences (the planners' episodes) also the model's after all
+        their views (`cnabu_all/*`), where a drift over an episode shows."""
         sums: dict[str, float] = {}
         dev = self.cfg.device
         pushed = sum(bool(r.pushes_seen_after) for r in self.val_set)
+        longer = sum(r.num_views > 10 for r in self.val_set)
         for r in self.val_set:
             learned = Belief.prior(self.grid, self.val_set.num_classes, 1, dev)
             classical = learned.clone()
@@ -321,9 +328,14 @@ class ObsTask:
                 ev = _evidence([r], [i], dev)
                 learned = self.model(learned, ev)
                 classical = update(classical, ev)
-            for name, b in (("cnabu", learned), ("classical", classical)):
-                for m, v in map_metrics(b.to("cpu"), _gt(r.gt_occupancy, r.gt_semantics)).items():
-                    sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / len(self.val_set)
+            gt = _gt(r.gt_occupancy, r.gt_semantics)
+            _add_metrics(sums, "cnabu", learned, gt, len(self.val_set))
+            _add_metrics(sums, "classical", classical, gt, len(self.val_set))
+            if r.num_views > 10:
+                end = learned
+                for i in range(10, r.num_views):
+                    end = self.model(end, _evidence([r], [i], dev))
+                _add_metrics(sums, "cnabu_all", end, gt, longer)
             if self.predictor is not None and r.pushes_seen_after:
                 self._after_push_metrics(r, learned, sums, pushed)
         return sums
@@ -339,8 +351,7 @@ class ObsTask:
             belief = self.model(belief, _batch([push.views_after.evidence(k)], self.cfg.device))
         stages.append(("after_push_views", belief))
         for name, b in stages:
-            for m, v in map_metrics(b.to("cpu"), gt).items():
-                sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / n
+            _add_metrics(sums, name, b, gt, n)
 
 
 @dataclass
@@ -457,6 +468,26 @@ class PushTask:
         return sums
 
 
+def _add_metrics(sums: dict, name: str, belief: Belief, gt: GroundTruth, n: int) -> None:
+    """Add `map_metrics` of `belief` / `n` to `sums` under `name/<metric>`."""
+    for m, v in map_metrics(belief.to("cpu"), gt).items():
+        sums[f"{name}/{m}"] = sums.get(f"{name}/{m}", 0.0) + v / n
+
+
+def _selection_score(select: str, val_loss: float, metrics: dict, key: str) -> float:
+    """What `TrainConfig.select` ranks an epoch by, lower better: the validation loss, or
+    minus the semantic mIoU, or minus the lesser gain of occupancy and semantic mIoU over
+    the better baseline (rigid prediction or prior)."""
+    if select == "val_loss":
+        return val_loss
+    if select == "sem_miou":
+        return -metrics[f"{key}/sem_miou"]
+    return -min(
+        metrics[f"{key}/{m}"] - max(metrics[f"rigid/{m}"], metrics[f"prior/{m}"])
+        for m in ("occ_miou", "sem_miou")
+    )
+
+
 def _step(opt: torch.optim.Optimizer, loss: torch.Tensor, model: torch.nn.Module) -> None:
     opt.zero_grad()
     loss.backward()
@@ -555,14 +586,14 @@ def _train(cfg: TrainConfig, out: Path, resume: dict | None, init: dict | None) 
             if k != "epoch":
                 writer.add_scalar(k, v, epoch + 1)
         # Lower is better: the loss, or the negated mIoU.
-        score = val_loss if cfg.select == "val_loss" else -metrics[f"{task.model_key}/sem_miou"]
+        score = _selection_score(cfg.select, val_loss, metrics, task.model_key)
         improved = score < best
         best, stale = (score, 0) if improved else (best, stale + 1)
         extra = {
             "optimizer": opt.state_dict(),
             "epoch": epoch,
             "history": history,
-            "best_val": best,  # of `select`: the loss, or minus the mIoU
+            "best_val": best,  # of `select`: the loss, or minus the mIoU or gain
             "stale": stale,
             "train_config": _jsonable(cfg),
             "rng": _rng_state(rng),
@@ -574,7 +605,7 @@ def _train(cfg: TrainConfig, out: Path, resume: dict | None, init: dict | None) 
         (out / "history.json").write_text(json.dumps(history, indent=1))
         print(json.dumps(row))
         if stale >= cfg.patience:
-            print(f"early stop: no better validation loss for {cfg.patience} epochs")
+            print(f"early stop: no better {cfg.select} for {cfg.patience} epochs")
             break
     writer.close()
     slim_checkpoint(out / "best.pt", out / "weights.pt")

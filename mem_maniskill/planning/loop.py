@@ -256,6 +256,9 @@ class StepContext:
     chosen: Push | None
     stages: object | None
     """The informed sampler's `InformedStages` of this step (None otherwise)."""
+    evidence: Evidence | None = None
+    """The frame this step fused: its view's, or a push's look on the way out (None: the
+    move was infeasible, or a push without the look)."""
 
 
 class Scorer(Protocol):
@@ -368,6 +371,8 @@ class _Episode:
         self.belief = Belief.prior(self.grid, NUM_CLASSES, device=cfg.device)
         self.visited: set[int] = set()
         self.displacement = 0.0
+        self.evidence: Evidence | None = None
+        """The frame the last action fused (None: it fused none)."""
         self.certainty = map_certainty(self.belief, cfg.certain_threshold)
 
     def pick_view(self) -> tuple[ViewCandidate | None, int]:
@@ -433,7 +438,7 @@ class _Episode:
             on_waypoint,
             self.env,
         )
-        self.belief = done.belief
+        self.belief, self.evidence = done.belief, done.evidence
         if done.evidence is not None:
             self.views.observed(view, done.evidence)
         if view.index is not None:
@@ -455,6 +460,7 @@ class _Episode:
             self.belief = option.belief.with_columns_forgotten(option.p_changed > forget)
         else:
             self.belief = option.belief
+        self.evidence = None
         if self.cfg.post_push_look:
             evidence = self.u.observe(self.grid, self.fusion, self.cfg.device)
             if self.cfg.post_push_track.enabled and parts is None:
@@ -463,6 +469,7 @@ class _Episode:
                     before, self.belief, evidence, stroke, self.grid, self.cfg.post_push_track
                 )
             self.belief = self.updater.update(self.belief, evidence)
+            self.evidence = evidence
         self.visited.clear()  # the scene changed: every view is informative again
         moved = float(res.displacement.sum())
         self.displacement += moved
@@ -604,7 +611,7 @@ def _step(
     if on_step is not None:
         stages = getattr(ep.sampler, "stages", None) if d.pushes else None
         chosen = d.chosen.push if d.chosen else None
-        on_step(StepContext(rec, ep.belief, ep.grid, d.pushes, chosen, stages))
+        on_step(StepContext(rec, ep.belief, ep.grid, d.pushes, chosen, stages, ep.evidence))
     if ep.method.stop_on_fall and events is not None and events.collision:
         return "fell"
     if ep.certainty >= ep.cfg.completion:

@@ -124,10 +124,25 @@ def test_fine_tune_from_init_on_long_sequences(tiny_data, tiny_checkpoint):
     assert 0 < float(diff.max()) < 0.2
     with pytest.raises(ValueError, match="width"):
         train(tiny_train(cfg.out, root / "bad", width=16, init=tiny_checkpoint))
-    with pytest.raises(ValueError, match="select='loss': allowed 'val_loss', 'sem_miou'"):
+    with pytest.raises(ValueError, match="select='loss': allowed 'val_loss', 'sem_miou', 'gain'"):
         TrainConfig(select="loss").validate()
+    with pytest.raises(ValueError, match="select='gain': only for model='push'"):
+        TrainConfig(select="gain").validate()
     with pytest.raises(ValueError, match="push_base='none': allowed 'rigid', 'prior'"):
         TrainConfig(push_base="none").validate()
+
+
+def test_selection_by_gain_ranks_the_lesser_gain_over_the_better_baseline():
+    from mem_maniskill.cnabu.train import _selection_score
+
+    m = {"rigid/occ_miou": 0.69, "prior/occ_miou": 0.66, "rigid/sem_miou": 0.43}
+    m |= {"prior/sem_miou": 0.41, "push_model/occ_miou": 0.70, "push_model/sem_miou": 0.45}
+    # occ +0.01 over rigid, sem +0.02 over rigid: the lesser, negated (lower is better)
+    assert _selection_score("gain", 2.0, m, "push_model") == pytest.approx(-0.01)
+    m["prior/sem_miou"] = 0.46  # the prior is the better baseline now: sem -0.01
+    assert _selection_score("gain", 2.0, m, "push_model") == pytest.approx(0.01)
+    assert _selection_score("sem_miou", 2.0, m, "push_model") == pytest.approx(-0.45)
+    assert _selection_score("val_loss", 2.0, m, "push_model") == 2.0
 
 
 @pytest.fixture(scope="module")

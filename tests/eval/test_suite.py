@@ -51,6 +51,8 @@ def test_shipped_suites():
     assert pays.methods == ("pomdp-cnabu-view", "pomdp-cnabu-informed") and pays.hard_scenes
     val = EvalPlanningConfig(suite="tasks/benchmark/val_informed.yaml").resolve()
     assert val.methods == pays.methods and all(100000 <= s < 101000 for s in val.seeds)
+    views = EvalPlanningConfig(suite="tasks/benchmark/val_views.yaml").resolve()
+    assert views.methods == ("random-view", "pomdp-cnabu-view") and views.seeds == val.seeds
 
 
 def test_paper_values_transcribe_tables_one_and_two():
