@@ -10,6 +10,12 @@ not proposed. The check reads the robot's own map only; the stroke's own path
 (`_stroke_cells`) does not count. It is off by default: on the validation scenes
 (`tasks/benchmark/val_informed.yaml`) the pushes it leaves moved far less and knocked
 nothing over, but revealed too little for the paper's selector to choose them.
+
+In a packed shelf most of what a push moves is neither on its way in nor in the stroke's
+band: the pushed object shoves its neighbours, and they theirs. With `clear_ahead` on, a
+candidate is not proposed when its rigid prediction (`mapping.push_prior.rigid_push`, what
+the push model corrects) carries an object onto more than a few cells of another object
+of the map: a push into free space is one whose outcome the map can follow.
 """
 
 from __future__ import annotations
@@ -18,10 +24,11 @@ from dataclasses import dataclass
 
 import torch
 
-from mem_maniskill.geometry.push import PushConfig, approach_corridors
+from mem_maniskill.geometry.push import PushConfig, approach_corridors, swept_volume
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.swept import inside_polygon
 from mem_maniskill.planning.pushes import Push
 
@@ -40,12 +47,18 @@ class ApproachConfig:
     """Object cells the corridors may cross: the map's fuzzy edges, not an object."""
     pad: float = 0.0
     """The corridors grown by this much on every side (m)."""
+    clear_ahead: bool = False
+    """True: candidates whose rigid prediction moves an object onto another object's cells
+    (`ahead_clear`) are not proposed either."""
+    max_ahead_cells: int = 3
+    """Cells of other objects the rigidly moved objects may cover."""
 
     def validate(self, prefix: str = "approach.") -> None:
         if not 0.0 < self.occupied < 1.0:
             raise ValueError(f"{prefix}occupied={self.occupied}: allowed (0, 1)")
-        if self.max_cells < 0:
-            raise ValueError(f"{prefix}max_cells={self.max_cells}: must be >= 0")
+        for name in ("max_cells", "max_ahead_cells"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{prefix}{name}={getattr(self, name)}: must be >= 0")
         if not 0.0 <= self.pad <= 0.1:
             raise ValueError(f"{prefix}pad={self.pad}: allowed [0, 0.1] m")
 
@@ -65,9 +78,49 @@ def approach_clear(
     cfg: ApproachConfig,
 ) -> list[bool]:
     """Whether each push's corridors in and out (at its first entry heading, roll 0) cross at
-    most `cfg.max_cells` of the map's object columns outside the stroke's own path."""
-    if not cfg.check or not pushes:
-        return [True] * len(pushes)
+    most `cfg.max_cells` of the map's object columns outside the stroke's own path (with
+    `cfg.check`), and its rigid prediction covers at most `cfg.max_ahead_cells` of other
+    objects' columns (with `cfg.clear_ahead`)."""
+    out = [True] * len(pushes)
+    if cfg.check and pushes:
+        out = _corridors_clear(belief, grid, pushes, push_config, shelf, cfg)
+    if cfg.clear_ahead:
+        ahead = ahead_clear(belief, grid, pushes, push_config, shelf, cfg)
+        out = [a and b for a, b in zip(out, ahead)]
+    return out
+
+
+def ahead_clear(
+    belief: Belief,
+    grid: GridSpec,
+    pushes: list[Push],
+    push_config: PushConfig,
+    shelf: ShelfGeometry,
+    cfg: ApproachConfig,
+) -> list[bool]:
+    """Whether the rigid prediction of each push (at its first entry heading, roll 0) leaves
+    every other object where it is: at most `cfg.max_ahead_cells` of the map's object
+    columns take another label (an object moved onto them)."""
+    before = object_columns(belief, cfg.occupied)
+    labels = belief.semantic_map()[0]
+    out = []
+    for p in pushes:
+        sv = swept_volume(p.start, p.end, p.predicted_yaw(push_config), 0, push_config, shelf)
+        after = rigid_push(belief, sv, grid)
+        covered = before & object_columns(after, cfg.occupied) & (after.semantic_map()[0] != labels)
+        out.append(int(covered.sum()) <= cfg.max_ahead_cells)
+    return out
+
+
+def _corridors_clear(
+    belief: Belief,
+    grid: GridSpec,
+    pushes: list[Push],
+    push_config: PushConfig,
+    shelf: ShelfGeometry,
+    cfg: ApproachConfig,
+) -> list[bool]:
+    """`approach_clear`'s corridor test of each push."""
     objects = object_columns(belief, cfg.occupied).cpu()
     centres = grid.centers()[:, :, 0, :2]
     out = []

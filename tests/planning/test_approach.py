@@ -16,15 +16,16 @@ SHELF, TOOL = ShelfGeometry(), PushConfig()
 PUSH = Push((0.0, 0.85), (0.0, 1.0), 0.08)
 
 
-def _belief(*boxes: tuple[slice, slice]) -> Belief:
-    """Everything confidently free except the given (x cells, y cells) boxes, label 3."""
+def _belief(*boxes: tuple) -> Belief:
+    """Everything confidently free except the given (x cells, y cells[, label]) boxes, label 3
+    unless given."""
     b = Belief.prior(GRID, 15)
     b.beta[:] = 20.0
     b.lam[0, 0] = 30.0
-    for xs, ys in boxes:
+    for xs, ys, *label in boxes:
         b.alpha[0, xs, ys, :8], b.beta[0, xs, ys, :8] = 50.0, 1.0
         b.lam[0, :, xs, ys] = 1.0
-        b.lam[0, 3, xs, ys] = 30.0
+        b.lam[0, label[0] if label else 3, xs, ys] = 30.0
     return b
 
 
@@ -57,7 +58,25 @@ def test_an_object_on_the_way_in_blocks_the_push_and_the_pushed_one_does_not():
     assert not ApproachConfig().check  # the paper's pushes by default
 
 
+def test_a_push_that_would_shove_a_neighbour_on_is_not_clear_ahead():
+    cfg = ApproachConfig(clear_ahead=True)
+    pushed = (slice(38, 43), slice(17, 22))  # y 0.87-0.92, carried about 6 cm along +y
+    behind = _belief(pushed, (slice(38, 43), slice(25, 30), 5))
+    far = _belief(pushed, (slice(38, 43), slice(34, 39), 5))
+    beside = _belief(pushed, (slice(60, 66), slice(25, 30), 5))
+    for belief, clear in ((behind, False), (far, True), (beside, True)):
+        assert approach_clear(belief, GRID, [PUSH], TOOL, SHELF, cfg) == [clear]
+    assert approach_clear(behind, GRID, [PUSH], TOOL, SHELF, ApproachConfig()) == [True]
+    both = ApproachConfig(check=True, clear_ahead=True)  # the way in is clear here as well
+    assert approach_clear(far, GRID, [PUSH], TOOL, SHELF, both) == [True]
+
+
 def test_bad_settings_name_the_field():
-    for bad, field in ((dict(occupied=1.0), "occupied"), (dict(max_cells=-1), "max_cells")):
+    bad_ones = (
+        (dict(occupied=1.0), "occupied"),
+        (dict(max_cells=-1), "max_cells"),
+        (dict(max_ahead_cells=-1), "max_ahead_cells"),
+    )
+    for bad, field in bad_ones:
         with pytest.raises(ValueError, match=field):
             ApproachConfig(**bad).validate()
