@@ -3,6 +3,15 @@
 `load_observation_updater()` reads the shipped weights (`assets/weights/cnabu_obs.pt`) or a
 given checkpoint; a missing or corrupt file raises a clear error, and the classical update
 (`mapping.fusion.update`) stays available as `ClassicalUpdater`.
+
+Classes no frame has shown (`unshown_classes="prior"`, the default): the learned updates
+complete the map where no view reached, and left alone they give evidence to classes the
+scene does not hold, more with every update of a long episode; one cell of such a class
+costs the semantic mIoU a whole class. So a class gets evidence from the networks only once
+a frame has shown it somewhere (or the belief already holds it): the observation update
+keeps every other class at the prior's evidence 1 in every cell, and a push, which moves
+objects and shows nothing, keeps those the pre-push belief did not hold there. "learned":
+the networks' evidence as it is.
 """
 
 from __future__ import annotations
@@ -10,6 +19,7 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import torch
 
@@ -24,6 +34,8 @@ from mem_maniskill.mapping.swept import SweptVolume, swept_cells
 from mem_maniskill.resources import asset_path
 
 WEIGHTS_DIR = asset_path("weights")
+UnshownClasses = Literal["prior", "learned"]
+UNSHOWN_CLASSES = ("prior", "learned")
 
 
 def default_weights(kind: str = "obs") -> Path:
@@ -51,10 +63,19 @@ class CNABUUpdater:
 
     name = "cnabu"
 
-    def __init__(self, model: ObservationCNABU, grid: GridSpec, device: str = "cpu"):
+    def __init__(
+        self,
+        model: ObservationCNABU,
+        grid: GridSpec,
+        device: str = "cpu",
+        unshown_classes: UnshownClasses = "prior",
+    ):
+        if unshown_classes not in UNSHOWN_CLASSES:
+            raise ValueError(f"unshown_classes={unshown_classes!r}: allowed {UNSHOWN_CLASSES}")
         self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid
         self.device = device
+        self.unshown_classes = unshown_classes
 
     def update(self, belief: Belief, evidence: Evidence) -> Belief:
         if tuple(belief.alpha.shape[1:]) != self.grid.shape:
@@ -67,8 +88,21 @@ class CNABUUpdater:
             evidence.semantic.to(self.device),
         )
         with torch.inference_mode():
-            out = self.model(belief.to(self.device), ev)
+            b = belief.to(self.device)
+            out = self.model(b, ev)
+            if self.unshown_classes == "prior":
+                out = out.with_unshown_classes_at_prior(b.shown_classes() | _labels_in(ev, b))
         return out.clone()  # a normal tensor: callers may change it in place or train on it
+
+
+def _labels_in(evidence: Evidence, belief: Belief) -> torch.Tensor:
+    """[B, C] bool: the labels the frame saw in some cell."""
+    seen = torch.zeros(belief.lam.shape[:2], dtype=torch.bool, device=belief.lam.device)
+    sem = evidence.semantic.flatten(1)
+    rows = torch.arange(sem.shape[0], device=sem.device)[:, None].expand_as(sem)
+    ok = sem >= 0
+    seen[rows[ok], sem[ok]] = True
+    return seen
 
 
 def _load(path: str | os.PathLike | None, kind: str, cls):
@@ -88,11 +122,13 @@ def _load(path: str | os.PathLike | None, kind: str, cls):
 
 
 def load_observation_updater(
-    path: str | os.PathLike | None = None, device: str = "cpu"
+    path: str | os.PathLike | None = None,
+    device: str = "cpu",
+    unshown_classes: UnshownClasses = "prior",
 ) -> CNABUUpdater:
     """The observation CNABU from `path` (default: the shipped weights)."""
     model, grid = _load(path, "obs", ObservationCNABU)
-    return CNABUUpdater(model, grid, device)
+    return CNABUUpdater(model, grid, device, unshown_classes)
 
 
 class PushPredictor:
@@ -105,7 +141,10 @@ class PushPredictor:
     `temper_occupancy`: scale each column's predicted occupancy evidence by 1 - P(changed).
     The network is most confident exactly where the scene changed; tempered, the post-push
     map keeps its argmax and is better calibrated, so that the next views can overwrite what
-    the push may have moved. Off by default."""
+    the push may have moved. Off by default.
+
+    `unshown_classes`: "prior" keeps every class the pre-push belief holds nowhere at the
+    prior's evidence (a push shows nothing); "learned": the network's evidence."""
 
     def __init__(
         self,
@@ -114,9 +153,13 @@ class PushPredictor:
         device: str = "cpu",
         temper_occupancy: bool = False,
         gate: PostPushGate | None = None,
+        unshown_classes: UnshownClasses = "prior",
     ):
         if gate is not None:
             gate.validate()
+        if unshown_classes not in UNSHOWN_CLASSES:
+            raise ValueError(f"unshown_classes={unshown_classes!r}: allowed {UNSHOWN_CLASSES}")
+        self.unshown_classes = unshown_classes
         self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid
         self.device = device
@@ -161,6 +204,8 @@ class PushPredictor:
                 pred = gated_belief(before, source, p_changed, region, self.gate)
             if self.temper_occupancy:
                 pred = pred.with_occupancy_evidence_scaled(1 - p_changed)
+            if self.unshown_classes == "prior":
+                pred = pred.with_unshown_classes_at_prior(before.shown_classes())
         return pred.clone(), p_changed.clone()
 
 
@@ -169,8 +214,9 @@ def load_push_predictor(
     device: str = "cpu",
     temper_occupancy: bool = False,
     gate: PostPushGate | None = None,
+    unshown_classes: UnshownClasses = "prior",
 ) -> PushPredictor:
     """The manipulation CNABU from `path` (default: the shipped weights); `gate`: its
     predictions gated (`PushPredictor`)."""
     model, grid = _load(path, "push", PushCNABU)
-    return PushPredictor(model, grid, device, temper_occupancy, gate)
+    return PushPredictor(model, grid, device, temper_occupancy, gate, unshown_classes)

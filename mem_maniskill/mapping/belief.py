@@ -19,6 +19,9 @@ from mem_maniskill.mapping.grid import GridSpec
 
 PRIOR_VARIANCE = 1.0 / 12.0
 """Var[Beta(1, 1)]: the occupancy uncertainty u_o of the uninformed prior (its maximum)."""
+SHOWN_TOLERANCE = 1e-3
+"""A class whose Dirichlet evidence exceeds the prior's 1 by more than this somewhere has
+been shown (`Belief.shown_classes`); a network's softplus never returns exactly 1."""
 
 
 @dataclass
@@ -85,6 +88,19 @@ class Belief:
             torch.where(m[..., None], one, self.beta),
             torch.where(m[:, None], one.to(self.lam.dtype), self.lam),
         )
+
+    def shown_classes(self) -> torch.Tensor:
+        """[B, C] bool: the classes with evidence in some cell (lambda above the prior's 1 by
+        more than `SHOWN_TOLERANCE`); background always counts as shown."""
+        shown = (self.lam > 1.0 + SHOWN_TOLERANCE).flatten(2).any(-1)
+        shown[:, 0] = True
+        return shown
+
+    def with_unshown_classes_at_prior(self, shown: torch.Tensor) -> Belief:
+        """The belief with every class not in `shown` [B, C] back at the prior's evidence 1
+        in every cell: such a class wins no cell against any class with evidence."""
+        keep = shown.to(device=self.lam.device, dtype=torch.bool)[:, :, None, None]
+        return Belief(self.alpha, self.beta, torch.where(keep, self.lam, torch.ones_like(self.lam)))
 
     def occupancy_prob(self) -> torch.Tensor:
         """Expected occupancy E[Beta] per voxel, [B, X, Y, Z]."""

@@ -24,10 +24,12 @@ import numpy as np
 import torch
 
 from mem_maniskill.cnabu.inference import (
+    UNSHOWN_CLASSES,
     WEIGHTS_DIR,
     ClassicalUpdater,
     CNABUUpdater,
     PushPredictor,
+    UnshownClasses,
     load_observation_updater,
     load_push_predictor,
 )
@@ -131,6 +133,9 @@ class EpisodeConfig:
     """Observation CNABU (default: the shipped assets/weights/cnabu_obs.pt)."""
     push_weights: Path | None = None
     """Manipulation CNABU (default: the shipped assets/weights/cnabu_push.pt)."""
+    unshown_classes: UnshownClasses = "prior"
+    """"prior": both CNABUs give no evidence to a class no frame of the episode has shown
+    (`cnabu.inference`); "learned": their evidence as predicted, hallucinated classes too."""
     post_push_occupancy: Literal["model", "tempered"] = "model"
     """The post-push belief's occupancy: the push CNABU's as predicted, or "tempered": its
     evidence scaled by 1 - P(changed) per column (`PushPredictor.temper_occupancy`), so that
@@ -212,6 +217,10 @@ class EpisodeConfig:
             raise ValueError(
                 f"post_push_belief={self.post_push_belief!r}: allowed "
                 f"{', '.join(POST_PUSH_BELIEFS)}"
+            )
+        if self.unshown_classes not in UNSHOWN_CLASSES:
+            raise ValueError(
+                f"unshown_classes={self.unshown_classes!r}: allowed {', '.join(UNSHOWN_CLASSES)}"
             )
         self.post_push_gate.validate()
         self.post_push_track.validate()
@@ -322,7 +331,7 @@ class _Episode:
         self.u = env.unwrapped
         self.method, self.cfg, self.seed = method, cfg, seed
         self.post_push = "oracle" if method.post_push_oracle else cfg.post_push_belief
-        self.updater = load_observation_updater(cfg.obs_weights, cfg.device)
+        self.updater = load_observation_updater(cfg.obs_weights, cfg.device, cfg.unshown_classes)
         self.grid = self.updater.grid
         shelf = self.u.task_config.shelf
         self.fusion = FusionConfig(
@@ -346,7 +355,9 @@ class _Episode:
         if method.pushes != "none":
             gate = None if self.post_push == "model" else cfg.post_push_gate
             tempered = cfg.post_push_occupancy == "tempered"
-            predictor = load_push_predictor(cfg.push_weights, cfg.device, tempered, gate)
+            predictor = load_push_predictor(
+                cfg.push_weights, cfg.device, tempered, gate, cfg.unshown_classes
+            )
             if predictor.grid.shape != self.grid.shape:
                 raise ValueError(
                     f"push model grid {predictor.grid.shape} != observation model grid "
