@@ -4,14 +4,14 @@
 given checkpoint; a missing or corrupt file raises a clear error, and the classical update
 (`mapping.fusion.update`) stays available as `ClassicalUpdater`.
 
-Classes no frame has shown (`unshown_classes="prior"`, the default): the learned updates
-complete the map where no view reached, and left alone they give evidence to classes the
-scene does not hold, more with every update of a long episode; one cell of such a class
-costs the semantic mIoU a whole class. So a class gets evidence from the networks only once
-a frame has shown it somewhere (or the belief already holds it): the observation update
-keeps every other class at the prior's evidence 1 in every cell, and a push, which moves
-objects and shows nothing, keeps those the pre-push belief did not hold there. "learned":
-the networks' evidence as it is.
+Classes no frame has shown (`unshown_classes="prior"`, the default): the networks' evidence
+is 1 + softplus(.), so every class keeps a sliver of it in every cell, and where no class
+has more (cells no view reached) a class the scene does not hold can take the cell; over a
+long episode such cells spread, and one cell of such a class costs the semantic mIoU a whole
+class. So a class gets evidence from the networks only once a frame has shown it somewhere
+(or the belief already holds it): the observation update keeps every other class at the
+prior's evidence 1 in every cell, and a push, which moves objects and shows nothing, keeps
+those the pre-push belief did not hold. "learned": the networks' evidence as it is.
 """
 
 from __future__ import annotations

@@ -152,3 +152,39 @@ def fuse_nothing(grid):
         torch.zeros(1, x, y, z, dtype=torch.bool),
         torch.full((1, x, y), -1),
     )
+
+
+def test_a_class_no_frame_has_shown_gets_no_evidence(shelf_env):
+    """The shipped observation CNABU on a real scene: as learned, classes no frame showed
+    take cells of the map; by default they stay at the prior's 1 in every cell, so none
+    does. A push shows nothing: its prediction keeps the unshown classes at 1 too."""
+    u = shelf_env.unwrapped
+    shelf_env.reset(seed=200_005)
+    shown_only, learned = (
+        load_observation_updater(),
+        load_observation_updater(None, "cpu", "learned"),
+    )
+    grid = shown_only.grid
+    b = {"s": Belief.prior(grid, NUM_CLASSES), "l": Belief.prior(grid, NUM_CLASSES)}
+    views, seen, fused = view_sequence("fixed", u.task_config.shelf, 0), {0}, 0
+    while fused < 4:
+        p, t = next(views)
+        if u.move_camera(p[None], t[None])[0].feasible:
+            ev = fuse(Observation.from_frame(u.camera_frame()), grid)
+            seen |= set(ev.semantic[ev.semantic >= 0].unique().tolist())
+            b["s"], b["l"] = shown_only.update(b["s"], ev), learned.update(b["l"], ev)
+            fused += 1
+    unshown = torch.tensor([c not in seen for c in range(NUM_CLASSES)])
+    assert unshown.any()
+    # As learned: slivers of evidence, enough to take cells where nothing has any.
+    assert set(b["l"].semantic_map()[0].unique().tolist()) - seen
+    assert torch.equal(b["s"].lam[0, unshown], torch.ones_like(b["s"].lam[0, unshown]))
+    assert set(b["s"].semantic_map()[0].unique().tolist()) <= seen
+    assert b["s"].shown_classes()[0].tolist() == [not x for x in unshown.tolist()]
+    swept = SweptVolume.band((0.03, 0.72), (0.03, 0.82), 0.09, (0.0075, 0.0725))
+    pushed, _ = load_push_predictor().predict(b["s"], swept)
+    assert torch.equal(pushed.lam[0, unshown], torch.ones_like(pushed.lam[0, unshown]))
+    raw, _ = load_push_predictor(unshown_classes="learned").predict(b["s"], swept)
+    assert bool((raw.lam[0, unshown] != 1).any())
+    with pytest.raises(ValueError, match="unshown_classes='none': allowed"):
+        load_observation_updater(None, "cpu", "none")

@@ -255,3 +255,21 @@ def test_bad_inputs_raise_naming_the_field():
         fuse(o, GRID, FusionConfig(near=2.0, far=1.0))
     with pytest.raises(ValueError, match="slab_voxels=0"):
         fuse(o, GRID, FusionConfig(slab_voxels=0))
+
+
+def test_only_classes_with_evidence_are_shown_and_the_others_go_back_to_the_prior():
+    grid = GridSpec((0.0, 0.0, 0.0), 0.1, (4, 3, 2))
+    b = Belief.prior(grid, 5)
+    b.lam[0, 2, 1, 1] = 1.0005  # below the tolerance: no evidence
+    b.lam[0, 3, 0, 2] = 1.5
+    b.lam[0, 4] = 1.0002
+    b.lam[0, 4, 3, 0] = 1.2
+    assert b.shown_classes()[0].tolist() == [True, False, False, True, True]
+    shown = torch.tensor([[True, True, False, True, False]])
+    out = b.with_unshown_classes_at_prior(shown)
+    assert torch.equal(out.lam[0, 4], torch.ones(4, 3)) and torch.equal(
+        out.lam[0, 2], torch.ones(4, 3)
+    )
+    assert torch.equal(out.lam[0, :2], b.lam[0, :2]) and float(out.lam[0, 3, 0, 2]) == 1.5
+    assert out.alpha is b.alpha and out.beta is b.beta
+    assert int(out.semantic_map()[0, 3, 0]) == 0  # a tie of prior-only classes: background

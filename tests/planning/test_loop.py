@@ -225,6 +225,8 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(post_push_track=PostPushTrack(enabled=True), post_push_look=False).validate()
     with pytest.raises(ValueError, match="approach.max_cells=-1"):
         EpisodeConfig(approach=ApproachConfig(max_cells=-1)).validate()
+    with pytest.raises(ValueError, match="unshown_classes='all': allowed prior, learned"):
+        EpisodeConfig(unshown_classes="all").validate()
     assert METHODS["pomdp-cnabu-push-oracle"].post_push_oracle
     assert not any(m.post_push_oracle for n, m in METHODS.items() if "oracle" not in n)
     with pytest.raises(ValueError, match="vig_weight='gini': allowed entropy, information"):
