@@ -25,6 +25,7 @@ DATA_FILES = [
     "tasks/benchmark/informed_25.yaml",
     "tasks/benchmark/val_informed.yaml",
     "tasks/benchmark/val_views.yaml",
+    "tasks/benchmark/shipped_25.yaml",
     "assets/shapes/cylinder.obj",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",
