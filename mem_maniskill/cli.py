@@ -156,18 +156,20 @@ def bench(cfg: BenchConfig) -> None:
     print(json.dumps(result, indent=1))
 
 
+def _print_dataset(out: Path, manifest: dict) -> None:
+    print(json.dumps({"out": str(out), **manifest["counts"], "complete": manifest["complete"]}))
+
+
 def generate(cfg: GenerateConfig) -> None:
     from mem_maniskill.cnabu.generate import generate as run
 
-    manifest = run(cfg)
-    print(json.dumps({"out": str(cfg.out), **manifest["counts"], "complete": manifest["complete"]}))
+    _print_dataset(cfg.out, run(cfg))
 
 
 def record_sequences(cfg: RecordSequencesConfig) -> None:
     from mem_maniskill.eval.sequences import record_sequences as run
 
-    manifest = run(cfg)
-    print(json.dumps({"out": str(cfg.out), **manifest["counts"], "complete": manifest["complete"]}))
+    _print_dataset(cfg.out, run(cfg))
 
 
 def train_cnabu(cfg: TrainConfig) -> None:

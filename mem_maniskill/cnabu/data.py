@@ -19,9 +19,10 @@ no half shard and a rerun resumes with the missing ones.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import h5py
 import numpy as np
@@ -234,6 +235,83 @@ def read_manifest(root: Path) -> dict:
     if not isinstance(data, dict):
         raise ValueError(f"{path}: not a dataset manifest")
     return data
+
+
+class ShardCounts(NamedTuple):
+    """What a shard holds (the manifest's `counts`, summed over shards)."""
+
+    scenes: int
+    views: int
+    pushes: int
+    post_views: int
+    """Views of the scenes after their pushes."""
+
+
+def shard_counts(records: list[SceneRecord]) -> ShardCounts:
+    """What `records` hold, as a manifest counts them."""
+    return ShardCounts(
+        len(records),
+        sum(r.num_views for r in records),
+        sum(len(r.pushes) for r in records),
+        sum(p.num_views_after for r in records for p in r.pushes),
+    )
+
+
+def finished_shards(paths: Sequence[Path], job: str) -> dict[str, ShardCounts]:
+    """The counts of the shards of `paths` already written, by file name; a shard that does
+    not read (damaged) is not finished: it is made again, and `job` says so."""
+    counts = {}
+    for path in paths:
+        if path.exists():
+            try:
+                counts[path.name] = shard_counts(read_shard(path)[1])
+            except ValueError as e:
+                print(f"{job}: {e}; it is made again", flush=True)
+    return counts
+
+
+def refuse_other_config(root: Path, identity: dict) -> None:
+    """ValueError when the dataset folder `root` holds data made with another config."""
+    try:
+        old = read_manifest(root)
+    except FileNotFoundError:
+        return
+    if old.get("config") != identity:
+        raise ValueError(
+            f"{root} holds data made with another config (other settings: "
+            f"{old.get('config')}); use a new --out"
+        )
+
+
+def write_dataset_manifest(
+    root: Path,
+    split: str,
+    grid: GridSpec,
+    num_classes: int,
+    identity: dict,
+    shards: dict[str, list[int]],
+    counts: dict[str, ShardCounts],
+    seconds: float,
+) -> dict:
+    """Write and return the manifest of `root`: `shards` (every planned shard's file name,
+    in order, and its seeds), those of them in `counts` finished."""
+    done = [name for name in shards if name in counts]
+    manifest = {
+        "split": split,
+        "seeds": [s for name in done for s in shards[name]],
+        "grid": {k: np.asarray(v).tolist() for k, v in grid.to_dict().items()},
+        "num_classes": num_classes,
+        "config": identity,
+        "shards": done,
+        "counts": {
+            **{k: sum(getattr(counts[n], k) for n in done) for k in ShardCounts._fields},
+            "shards_total": len(shards),
+        },
+        "complete": len(done) == len(shards),
+        "seconds_this_run": round(seconds, 1),
+    }
+    write_manifest(root, manifest)
+    return manifest
 
 
 class SceneDataset:

@@ -16,7 +16,7 @@ from __future__ import annotations
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Literal, NamedTuple
+from typing import Literal
 
 import numpy as np
 import torch
@@ -25,10 +25,12 @@ from tqdm import tqdm
 from mem_maniskill.cnabu.data import (
     PushRecord,
     SceneRecord,
+    ShardCounts,
     ViewEvidence,
-    read_manifest,
-    read_shard,
-    write_manifest,
+    finished_shards,
+    refuse_other_config,
+    shard_counts,
+    write_dataset_manifest,
     write_shard,
 )
 from mem_maniskill.cnabu.views import ViewSequence, observed_views
@@ -207,32 +209,13 @@ def random_push(u, rng: np.random.RandomState, tries: int, grid: GridSpec) -> Pu
     )
 
 
-class ShardCounts(NamedTuple):
-    """What a shard holds (the manifest's `counts`, summed over shards)."""
-
-    scenes: int
-    views: int
-    pushes: int
-    post_views: int
-    """Views of the scenes after their pushes."""
-
-
-def _counts(records: list[SceneRecord]) -> ShardCounts:
-    return ShardCounts(
-        len(records),
-        sum(r.num_views for r in records),
-        sum(len(r.pushes) for r in records),
-        sum(p.num_views_after for r in records for p in r.pushes),
-    )
-
-
 def _run_shard(job: tuple[Path, list[int], GenerateConfig]) -> tuple[str, ShardCounts]:
     path, seeds, cfg = job
     records = [generate_scene(s, cfg) for s in seeds]
     env = _worker_env(cfg)
     grid = GridSpec.preset(cfg.grid, env.unwrapped.task_config.shelf.interior_min)
     write_shard(path, records, grid)
-    return path.name, _counts(records)
+    return path.name, shard_counts(records)
 
 
 def generate(cfg: GenerateConfig) -> dict:
@@ -246,43 +229,18 @@ def generate(cfg: GenerateConfig) -> dict:
     if cfg.ray is not None:
         connect_ray(cfg.ray, cfg.workers)
     with output_lock(out):
-        _check_manifest(out, cfg)
+        refuse_other_config(out, cfg.identity())
         grid = GridSpec.preset(cfg.grid, task.shelf.interior_min)
         n = cfg.scenes_per_shard
         jobs = [
             (out / f"shard_{i // n:05d}.h5", seeds[i : i + n], cfg) for i in range(0, len(seeds), n)
         ]
-        counts = _finished_shards(jobs)
+        counts = finished_shards([j[0] for j in jobs], "generate")
         todo = [j for j in jobs if j[0].name not in counts]
         start = time.time()
         if todo:
             _run(out, cfg, grid, jobs, todo, counts, start)
         return _write_manifest(out, cfg, grid, jobs, counts, time.time() - start)
-
-
-def _check_manifest(out: Path, cfg: GenerateConfig) -> None:
-    """Refuse a folder of data made with another config."""
-    try:
-        old = read_manifest(out)
-    except FileNotFoundError:
-        return
-    if old.get("config") != cfg.identity():
-        raise ValueError(
-            f"{out} holds data made with another config {old.get('config')}; use a new --out"
-        )
-
-
-def _finished_shards(jobs) -> dict[str, ShardCounts]:
-    """The counts of the shards already written; a shard that does not read (damaged) is
-    not finished: it is written again, and said so."""
-    counts = {}
-    for path, _, _ in jobs:
-        if path.exists():
-            try:
-                counts[path.name] = _counts(read_shard(path)[1])
-            except ValueError as e:
-                tqdm.write(f"generate: {e}; it is generated again")
-    return counts
 
 
 def _run(out: Path, cfg: GenerateConfig, grid: GridSpec, jobs, todo, counts, start) -> None:
@@ -307,20 +265,7 @@ def _run(out: Path, cfg: GenerateConfig, grid: GridSpec, jobs, todo, counts, sta
 def _write_manifest(
     out: Path, cfg: GenerateConfig, grid: GridSpec, jobs, counts, seconds: float
 ) -> dict:
-    done = [j for j in jobs if j[0].name in counts]
-    manifest = {
-        "split": cfg.split,
-        "seeds": [s for j in done for s in j[1]],
-        "grid": {k: np.asarray(v).tolist() for k, v in grid.to_dict().items()},
-        "num_classes": NUM_CLASSES,
-        "config": cfg.identity(),
-        "shards": [j[0].name for j in done],
-        "counts": {
-            **{k: sum(getattr(c, k) for c in counts.values()) for k in ShardCounts._fields},
-            "shards_total": len(jobs),
-        },
-        "complete": len(done) == len(jobs),
-        "seconds_this_run": round(seconds, 1),
-    }
-    write_manifest(out, manifest)
-    return manifest
+    shards = {j[0].name: j[1] for j in jobs}
+    return write_dataset_manifest(
+        out, cfg.split, grid, NUM_CLASSES, cfg.identity(), shards, counts, seconds
+    )

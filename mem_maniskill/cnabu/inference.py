@@ -38,6 +38,12 @@ UnshownClasses = Literal["prior", "learned"]
 UNSHOWN_CLASSES = ("prior", "learned")
 
 
+def check_unshown_classes(value: str) -> None:
+    """ValueError naming the field unless `value` is one of `UNSHOWN_CLASSES`."""
+    if value not in UNSHOWN_CLASSES:
+        raise ValueError(f"unshown_classes={value!r}: allowed {', '.join(UNSHOWN_CLASSES)}")
+
+
 def default_weights(kind: str = "obs") -> Path:
     """Path of the shipped weights of a CNABU model (`obs` or `push`)."""
     if kind not in ("obs", "push"):
@@ -70,8 +76,7 @@ class CNABUUpdater:
         device: str = "cpu",
         unshown_classes: UnshownClasses = "prior",
     ):
-        if unshown_classes not in UNSHOWN_CLASSES:
-            raise ValueError(f"unshown_classes={unshown_classes!r}: allowed {UNSHOWN_CLASSES}")
+        check_unshown_classes(unshown_classes)
         self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid
         self.device = device
@@ -91,14 +96,15 @@ class CNABUUpdater:
             b = belief.to(self.device)
             out = self.model(b, ev)
             if self.unshown_classes == "prior":
-                out = out.with_unshown_classes_at_prior(b.shown_classes() | _labels_in(ev, b))
+                shown = b.shown_classes() | _labels_in(ev, b.num_classes)
+                out = out.with_unshown_classes_at_prior(shown)
         return out.clone()  # a normal tensor: callers may change it in place or train on it
 
 
-def _labels_in(evidence: Evidence, belief: Belief) -> torch.Tensor:
+def _labels_in(evidence: Evidence, num_classes: int) -> torch.Tensor:
     """[B, C] bool: the labels the frame saw in some cell."""
-    seen = torch.zeros(belief.lam.shape[:2], dtype=torch.bool, device=belief.lam.device)
     sem = evidence.semantic.flatten(1)
+    seen = torch.zeros(sem.shape[0], num_classes, dtype=torch.bool, device=sem.device)
     rows = torch.arange(sem.shape[0], device=sem.device)[:, None].expand_as(sem)
     ok = sem >= 0
     seen[rows[ok], sem[ok]] = True
@@ -157,8 +163,7 @@ class PushPredictor:
     ):
         if gate is not None:
             gate.validate()
-        if unshown_classes not in UNSHOWN_CLASSES:
-            raise ValueError(f"unshown_classes={unshown_classes!r}: allowed {UNSHOWN_CLASSES}")
+        check_unshown_classes(unshown_classes)
         self.unshown_classes = unshown_classes
         self.model = model.to(device, memory_format=torch.channels_last).eval()
         self.grid = grid

@@ -16,7 +16,7 @@ with other settings, and the folder belongs to one run at a time (OUT/.lock).
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -26,17 +26,24 @@ from tqdm import tqdm
 
 from mem_maniskill.cnabu.data import (
     SceneRecord,
-    read_manifest,
-    read_shard,
-    write_manifest,
+    ShardCounts,
+    finished_shards,
+    refuse_other_config,
+    shard_counts,
+    write_dataset_manifest,
     write_shard,
 )
+from mem_maniskill.cnabu.inference import load_observation_updater
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
-from mem_maniskill.eval.episode import check_budget, check_inputs, scored_episode
+from mem_maniskill.eval.episode import (
+    GroundTruthScorer,
+    check_budget,
+    check_inputs,
+    scored_episode,
+)
 from mem_maniskill.eval.hardness import hard_seeds
-from mem_maniskill.fileio import output_lock
-from mem_maniskill.mapping.fusion import Evidence
+from mem_maniskill.fileio import config_json, output_lock
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.parallel import unordered_map
 from mem_maniskill.planning.loop import EpisodeConfig, StepContext, get_method
@@ -79,51 +86,36 @@ class RecordSequencesConfig:
 
     def identity(self) -> dict:
         """What the data depends on: a folder holds the data of one identity."""
-        d = asdict(self)
+        d = config_json(self)
         for k in ("out", "workers", "hardness_cache"):
             d.pop(k)
-        d["methods"] = list(self.methods)
-        return _jsonable(d)
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {k: _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, Path):
-        return str(v)
-    return v
+        return d
 
 
 class _Frames:
-    """`on_step` of an episode: the evidence of every frame it fused, as numpy arrays."""
+    """`on_step` of a view-only episode: the evidence of every frame it fused, as numpy
+    arrays, and each view's (position, target)."""
 
     def __init__(self) -> None:
-        self.grid: GridSpec | None = None
         self.occupied: list[np.ndarray] = []
         self.free: list[np.ndarray] = []
         self.semantic: list[np.ndarray] = []
         self.actions: list[list[float]] = []
 
     def __call__(self, ctx: StepContext) -> None:
-        ev: Evidence | None = ctx.evidence
-        self.grid = ctx.grid
+        ev = ctx.evidence
         if ev is None:
             return
         self.occupied.append(ev.occupied[0].cpu().numpy())
         self.free.append(ev.free[0].cpu().numpy())
         self.semantic.append(ev.semantic[0].cpu().numpy().astype(np.int8))
-        st = ctx.step  # a push's look on the way out: no camera pose of its own, zeros
-        self.actions.append([*(st.position or [0.0] * 3), *(st.target or [0.0] * 3)])
+        self.actions.append([*ctx.step.position, *ctx.step.target])
 
 
-def record_episode(
-    seed: int, method: str, cfg: RecordSequencesConfig
-) -> tuple[GridSpec, SceneRecord]:
-    """One planner episode of scene `seed` as a `SceneRecord` on the episode's grid: the
-    evidence of its frames in the order it fused them, the scene's ground truth, the views'
-    (position, target)."""
+def record_episode(seed: int, method: str, cfg: RecordSequencesConfig) -> SceneRecord:
+    """One planner episode of scene `seed` as a `SceneRecord`: the evidence of its frames in
+    the order it fused them, the ground truth it was scored against, the views' (position,
+    target)."""
     torch.set_num_threads(1)
     from mem_maniskill.envs.shelf_env import make_shelf_env
 
@@ -133,17 +125,16 @@ def record_episode(
         render_mode="rgb_array",
     )
     try:
-        frames = _Frames()
-        scored_episode(seed, method, cfg.budget, cfg.episode, env, on_step=frames)
-        if frames.grid is None or not frames.occupied:
-            raise RuntimeError(f"scene {seed}, {method}: the episode fused no frame")
-        gt = env.unwrapped.scene_ground_truth(frames.grid)
+        frames, scorer = _Frames(), GroundTruthScorer(env)
+        scored_episode(seed, method, cfg.budget, cfg.episode, env, frames, scorer=scorer)
     finally:
         env.close()
-    return frames.grid, SceneRecord(
+    if not frames.occupied:
+        raise RuntimeError(f"scene {seed}, {method}: the episode fused no frame")
+    return SceneRecord(
         seed,
-        gt.occupancy.numpy(),
-        gt.semantics.numpy(),
+        scorer.truth.occupancy.numpy(),
+        scorer.truth.semantics.numpy(),
         np.stack(frames.occupied),
         np.stack(frames.free),
         np.stack(frames.semantic),
@@ -151,11 +142,13 @@ def record_episode(
     )
 
 
-def _record_job(job: tuple[Path, int, str, RecordSequencesConfig]) -> tuple[str, int]:
-    path, seed, method, cfg = job
-    grid, rec = record_episode(seed, method, cfg)
+def _record_job(
+    job: tuple[Path, int, str, GridSpec, RecordSequencesConfig],
+) -> tuple[str, ShardCounts]:
+    path, seed, method, grid, cfg = job
+    rec = record_episode(seed, method, cfg)
     write_shard(path, [rec], grid)
-    return path.name, rec.num_views
+    return path.name, shard_counts([rec])
 
 
 def record_sequences(cfg: RecordSequencesConfig) -> dict:
@@ -167,62 +160,24 @@ def record_sequences(cfg: RecordSequencesConfig) -> dict:
     else:
         seeds = list(task.splits.range(cfg.split))[: cfg.scenes]
     out = Path(cfg.out)
-    grid = GridSpec.preset("coarse", task.shelf.interior_min)
+    grid = load_observation_updater(cfg.episode.obs_weights).grid  # the episodes' grid
     with output_lock(out):
-        _check_identity(out, cfg)
-        jobs = [(out / f"{m}_{s}.h5", s, m, cfg) for m in cfg.methods for s in seeds]
-        views = {j[0].name: _views_in(j[0]) for j in jobs if j[0].exists()}
-        todo = [j for j in jobs if views.get(j[0].name) is None]
+        refuse_other_config(out, cfg.identity())
+        jobs = [(out / f"{m}_{s}.h5", s, m, grid, cfg) for m in cfg.methods for s in seeds]
+        shards = {j[0].name: [j[1]] for j in jobs}
+        counts: dict[str, ShardCounts] = finished_shards([j[0] for j in jobs], "record-sequences")
+        todo = [j for j in jobs if j[0].name not in counts]
         start = time.time()
+
+        def manifest() -> dict:
+            return write_dataset_manifest(
+                out, cfg.split, grid, NUM_CLASSES, cfg.identity(), shards, counts,
+                time.time() - start,
+            )  # fmt: skip
+
         with tqdm(total=len(todo), desc="record-sequences", unit="episode") as bar:
             for name, n in unordered_map(_record_job, todo, cfg.workers):
-                views[name] = n
+                counts[name] = n
                 bar.update(1)
-                _write_manifest(out, cfg, grid, jobs, views, time.time() - start)
-        return _write_manifest(out, cfg, grid, jobs, views, time.time() - start)
-
-
-def _views_in(path: Path) -> int | None:
-    """The views of a finished shard; None for a damaged one (it is recorded again)."""
-    try:
-        return read_shard(path)[1][0].num_views
-    except (ValueError, OSError, IndexError):
-        return None
-
-
-def _check_identity(out: Path, cfg: RecordSequencesConfig) -> None:
-    """Refuse a folder of sequences recorded with other settings."""
-    try:
-        old = read_manifest(out)
-    except FileNotFoundError:
-        return
-    if old.get("config") != cfg.identity():
-        raise ValueError(
-            f"{out} holds sequences recorded with other settings {old.get('config')}; "
-            "use a new --out"
-        )
-
-
-def _write_manifest(
-    out: Path, cfg: RecordSequencesConfig, grid: GridSpec, jobs, views: dict, seconds: float
-) -> dict:
-    done = [j for j in jobs if views.get(j[0].name) is not None]
-    manifest = {
-        "split": cfg.split,
-        "seeds": sorted({j[1] for j in done}),
-        "grid": {k: np.asarray(v).tolist() for k, v in grid.to_dict().items()},
-        "num_classes": NUM_CLASSES,
-        "config": cfg.identity(),
-        "shards": [j[0].name for j in done],
-        "counts": {
-            "scenes": len(done),
-            "views": sum(views[j[0].name] for j in done),
-            "pushes": 0,
-            "post_views": 0,
-            "shards_total": len(jobs),
-        },
-        "complete": len(done) == len(jobs),
-        "seconds_this_run": round(seconds, 1),
-    }
-    write_manifest(out, manifest)
-    return manifest
+                manifest()
+        return manifest()

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import torch
 
-from mem_maniskill.geometry.push import PushConfig, approach_corridors, swept_volume
+from mem_maniskill.geometry.push import PushConfig, approach_corridors
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
@@ -105,8 +105,7 @@ def ahead_clear(
     labels = belief.semantic_map()[0]
     out = []
     for p in pushes:
-        sv = swept_volume(p.start, p.end, p.predicted_yaw(push_config), 0, push_config, shelf)
-        after = rigid_push(belief, sv, grid)
+        after = rigid_push(belief, p.predicted_swept(push_config, shelf), grid)
         covered = before & object_columns(after, cfg.occupied) & (after.semantic_map()[0] != labels)
         out.append(int(covered.sum()) <= cfg.max_ahead_cells)
     return out

@@ -24,12 +24,12 @@ import numpy as np
 import torch
 
 from mem_maniskill.cnabu.inference import (
-    UNSHOWN_CLASSES,
     WEIGHTS_DIR,
     ClassicalUpdater,
     CNABUUpdater,
     PushPredictor,
     UnshownClasses,
+    check_unshown_classes,
     load_observation_updater,
     load_push_predictor,
 )
@@ -218,10 +218,7 @@ class EpisodeConfig:
                 f"post_push_belief={self.post_push_belief!r}: allowed "
                 f"{', '.join(POST_PUSH_BELIEFS)}"
             )
-        if self.unshown_classes not in UNSHOWN_CLASSES:
-            raise ValueError(
-                f"unshown_classes={self.unshown_classes!r}: allowed {', '.join(UNSHOWN_CLASSES)}"
-            )
+        check_unshown_classes(self.unshown_classes)
         self.post_push_gate.validate()
         self.post_push_track.validate()
         if self.post_push_track.enabled and not self.post_push_look:

@@ -20,9 +20,17 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from mem_maniskill.geometry.push import FAN_DEG, PushConfig, entry_headings, fan_angle
+from mem_maniskill.geometry.push import (
+    FAN_DEG,
+    PushConfig,
+    entry_headings,
+    fan_angle,
+    swept_volume,
+)
+from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.swept import SweptVolume
 
 
 @dataclass(frozen=True)
@@ -44,6 +52,11 @@ class Push:
         """The gripper yaw a candidate is judged at (its swept volume, its ways in and out):
         the first entry heading (`geometry.push.entry_headings`), with roll 0."""
         return entry_headings(torch.tensor(self.direction), cfg)[0]
+
+    def predicted_swept(self, cfg: PushConfig, shelf: ShelfGeometry) -> SweptVolume:
+        """What the gripper body sweeps in the stroke at `predicted_yaw`, roll 0: what the
+        candidate's predictions and checks are made with."""
+        return swept_volume(self.start, self.end, self.predicted_yaw(cfg), 0, cfg, shelf)
 
 
 @dataclass

@@ -33,7 +33,7 @@ import torch
 
 from mem_maniskill.cnabu.inference import PushPredictor
 from mem_maniskill.geometry.camera import look_at_pose
-from mem_maniskill.geometry.push import PushConfig, swept_volume
+from mem_maniskill.geometry.push import PushConfig
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.geometry.views import fixed_views
 from mem_maniskill.mapping.belief import Belief
@@ -230,11 +230,7 @@ class ActionSelector:
 
     def swept_volumes(self, pushes: list[Push]) -> list[SweptVolume]:
         """What the gripper sweeps in each push (its first entry heading, roll 0)."""
-        swept = []
-        for push in pushes:
-            yaw = push.predicted_yaw(self.push_config)
-            swept.append(swept_volume(push.start, push.end, yaw, 0, self.push_config, self.shelf))
-        return swept
+        return [push.predicted_swept(self.push_config, self.shelf) for push in pushes]
 
     def predict(self, belief: Belief, swept: Sequence[SweptVolume]) -> tuple[Belief, torch.Tensor]:
         """Predicted post-push beliefs [P] of the candidates (`swept_volumes`) and P(changed)

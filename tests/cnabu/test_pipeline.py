@@ -5,9 +5,9 @@ import math
 import random
 from dataclasses import replace
 
-import numpy as np
 import pytest
 import torch
+from truth import share_near
 
 from mem_maniskill.cnabu.checkpoint import TENSOR_KEYS, load_checkpoint, save_checkpoint
 from mem_maniskill.cnabu.data import SceneDataset
@@ -29,13 +29,6 @@ def tiny_train(data, out, **overrides) -> TrainConfig:
     """A small real training job on `data` (also its validation set): one epoch, width 8."""
     base = dict(data=data, val=data, out=out, epochs=1, batch_size=2, width=8, threads=1)
     return TrainConfig(**{**base, **overrides})
-
-
-def share_near(occupied: np.ndarray, gt: np.ndarray) -> float:
-    """Share of the cells any view saw occupied that lie on the ground truth grown by a cell."""
-    occ = torch.from_numpy(occupied.any(0))
-    grown = torch.nn.functional.max_pool3d(torch.from_numpy(gt).float()[None, None], 3, 1, 1)
-    return float((occ & (grown[0, 0] > 0)).sum() / occ.sum())
 
 
 @pytest.fixture(scope="module")

@@ -5,21 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import numpy as np
 import pytest
-import torch
+from truth import share_near
 
 from mem_maniskill.cnabu.data import SceneDataset
 from mem_maniskill.cnabu.train import TrainConfig, train
 from mem_maniskill.eval.sequences import RecordSequencesConfig, record_sequences
 from mem_maniskill.planning.loop import EpisodeConfig
-
-
-def _near_truth(occupied: np.ndarray, gt: np.ndarray) -> float:
-    """Share of the cells seen occupied that lie on the ground truth grown by a cell."""
-    occ = torch.from_numpy(occupied.any(0))
-    grown = torch.nn.functional.max_pool3d(torch.from_numpy(gt).float()[None, None], 3, 1, 1)
-    return float((occ & (grown[0, 0] > 0)).sum() / occ.sum())
 
 
 def test_episodes_become_sequences_that_train_and_resume(tmp_path):
@@ -39,7 +31,7 @@ def test_episodes_become_sequences_that_train_and_resume(tmp_path):
     # One frame per feasible view of the 12 steps, in order, of this scene's objects.
     assert 10 < r.num_views <= 12 and r.ev_occupied.shape == (r.num_views, *data.grid.shape)
     assert r.actions.shape == (r.num_views, 6)
-    assert _near_truth(r.ev_occupied, r.gt_occupancy) > 0.95
+    assert share_near(r.ev_occupied, r.gt_occupancy) > 0.95
     # A rerun finds the episode done and records nothing; other settings are refused.
     shard = cfg.out / manifest["shards"][0]
     mtime = shard.stat().st_mtime_ns
