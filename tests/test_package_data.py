@@ -26,6 +26,8 @@ DATA_FILES = [
     "tasks/benchmark/val_informed.yaml",
     "tasks/benchmark/val_views.yaml",
     "tasks/benchmark/shipped_25.yaml",
+    "tasks/benchmark/val_push.yaml",
+    "tasks/benchmark/push_25.yaml",
     "assets/shapes/cylinder.obj",
     "assets/robot/ur5_wrist_overlay.urdf",
     "assets/weights/cnabu_obs.pt",

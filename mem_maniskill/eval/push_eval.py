@@ -3,8 +3,10 @@
 The rows: the unchanged pre-push belief ("nothing moved", `prior`), the rigid push prediction
 (`mapping.push_prior.rigid_push`, objects in the tool's path move with it), the push model's
 prediction as it is (`push_model`), the same gated (`gated`: the pre-push belief wherever
-the push can change nothing, `mapping.post_push.gated_belief`) and, on the live scenes only,
-the privileged `oracle` (each object's cells moved by its true motion; an analysis bound).
+the push can change nothing, `mapping.post_push.gated_belief`), the push simulated on the
+map's own objects (`rollout`, `envs.rollout`: what an ensemble of rollouts agrees on
+carried, what it disputes forgotten; no scene state read) and, on the live scenes
+only, the privileged `oracle` (each object's cells moved by its true motion; an analysis bound).
 
 Two sources of pushes. Live (default): for each test scene, build the belief from a few views
 (observation CNABU, or classical fusion when its weights are missing), then execute random
@@ -35,13 +37,16 @@ from mem_maniskill.cnabu.inference import (
 )
 from mem_maniskill.cnabu.views import ViewSequence, observed_views
 from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.privileged import (
     PrivilegedPushConfig,
     oracle_post_push_belief,
     privileged_push,
     scene_parts,
 )
+from mem_maniskill.envs.rollout import PushRollout, rollout_post_push_belief
 from mem_maniskill.eval.belief_eval import parse_seeds
+from mem_maniskill.geometry.push import PushConfig
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
@@ -49,7 +54,7 @@ from mem_maniskill.mapping.post_push import PostPushGate
 from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.swept import SweptVolume
 
-ROWS = ("prior", "rigid", "push_model", "gated")
+ROWS = ("prior", "rigid", "push_model", "gated", "rollout")
 """The rows of every evaluation (live runs add `oracle`)."""
 
 
@@ -72,6 +77,8 @@ class EvalPushConfig:
     """Observation CNABU for the pre-push belief (default: shipped; classical if missing)."""
     gate: PostPushGate = field(default_factory=PostPushGate)
     """The `gated` row's settings."""
+    rollout: PushRollout = field(default_factory=PushRollout)
+    """The `rollout` row's settings (the push simulated on the map's objects)."""
     camera_width: int = 320
     camera_height: int = 240
     push_tries: int = 30
@@ -84,6 +91,7 @@ class EvalPushConfig:
         if self.data is not None and not Path(self.data).is_dir():
             raise ValueError(f"data={self.data}: not a dataset folder")
         self.gate.validate("gate.")
+        self.rollout.validate("rollout.")
 
 
 class _Scores:
@@ -110,6 +118,9 @@ class _Models:
     updater: ClassicalUpdater | CNABUUpdater
     plain: PushPredictor
     gated: PushPredictor
+    rollout: PushRollout
+    task: ShelfTaskConfig = field(default_factory=ShelfTaskConfig)
+    push: PushConfig = field(default_factory=PushConfig)
     ms: float = 0.0
     """Milliseconds spent in the plain push model's predictions."""
 
@@ -123,6 +134,9 @@ class _Models:
             "rigid": rigid_push(beliefs["rigid"], swept, self.plain.grid),
             "push_model": model,
             "gated": self.gated.predict(beliefs["gated"], swept)[0],
+            "rollout": rollout_post_push_belief(
+                beliefs["rollout"], self.plain.grid, swept, self.task, self.push, self.rollout
+            ),
         }
 
 
@@ -137,7 +151,7 @@ def _models(cfg: EvalPushConfig) -> _Models:
         updater = ClassicalUpdater(plain.grid)
     if updater.grid != plain.grid:
         raise ValueError(f"obs_weights grid {updater.grid} != push model grid {plain.grid}")
-    return _Models(updater, plain, gated)
+    return _Models(updater, plain, gated, cfg.rollout)
 
 
 def eval_push_model(cfg: EvalPushConfig) -> dict:
@@ -171,6 +185,7 @@ def _live(cfg: EvalPushConfig, models: _Models, scores: _Scores) -> tuple[int, i
     grid = models.plain.grid
     env = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
     u = env.unwrapped
+    models.task, models.push = u.task_config, u.push_config
     seq = ViewSequence(views=cfg.views, max_tries=max(60, 5 * cfg.views))
     count, collisions = 0, 0
     for seed in tqdm(parse_seeds(cfg.seeds), desc="eval-push-model", unit="scene"):

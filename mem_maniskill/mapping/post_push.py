@@ -30,9 +30,10 @@ from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.push_prior import RigidPushConfig, free_template
 from mem_maniskill.mapping.topdown import object_instances, top_down_maps
 
-PostPushBelief = Literal["model", "gated", "oracle"]
+PostPushBelief = Literal["model", "gated", "rollout", "oracle"]
 """The map after an executed push: the push model's prediction as it is ("model"), the gated
-prediction (`gated_belief`), or the sim's true object motions ("oracle", privileged analysis)."""
+prediction (`gated_belief`), the push simulated on the map's own objects ("rollout",
+`envs.rollout`), or the sim's true object motions ("oracle", privileged analysis)."""
 POST_PUSH_BELIEFS: tuple[str, ...] = get_args(PostPushBelief)
 GateSource = Literal["model", "rigid"]
 GATE_SOURCES: tuple[str, ...] = get_args(GateSource)

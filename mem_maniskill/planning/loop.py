@@ -35,6 +35,7 @@ from mem_maniskill.cnabu.inference import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.privileged import oracle_post_push_belief, scene_parts
+from mem_maniskill.envs.rollout import PushRollout, rollout_falls, rollout_post_push_belief
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
@@ -45,6 +46,7 @@ from mem_maniskill.mapping.post_push import (
     PostPushTrack,
     tracked_belief,
 )
+from mem_maniskill.mapping.topdown import instance_boxes
 from mem_maniskill.planning.approach import ApproachConfig, approach_clear
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import (
@@ -140,15 +142,26 @@ class EpisodeConfig:
     """The post-push belief's occupancy: the push CNABU's as predicted, or "tempered": its
     evidence scaled by 1 - P(changed) per column (`PushPredictor.temper_occupancy`), so that
     the views after a push can overwrite what the push may have moved."""
-    post_push_belief: PostPushBelief = "gated"
-    """The map after an executed push: "gated", the pre-push belief wherever the push can
-    change nothing, the prediction weighted by P(changed) and softened where it can
-    (`post_push_gate`; push candidates are scored on the same gated belief); "model", the
-    push CNABU's prediction as it is; "oracle" (privileged analysis, never a default), the
-    pre-push belief with each object's cells moved by its true motion read from the sim
-    (candidates are scored as under "gated")."""
+    post_push_belief: PostPushBelief = "rollout"
+    """The map after an executed push: "rollout" (the default, chosen with `rollout_veto` on
+    the validation episodes of `tasks/benchmark/val_push.yaml`), the executed push simulated
+    on the map's own objects (`envs.rollout`: what an ensemble of rollouts agrees on is
+    carried, what it disputes goes back to the prior, the rest stays; no scene state is
+    read); "gated", the pre-push belief wherever the push can change nothing, the prediction
+    weighted by P(changed) and softened where it can (`post_push_gate`); "model", the push
+    CNABU's prediction as it is; "oracle" (privileged analysis, never a default), the
+    pre-push belief with each object's cells moved by its true motion read from the sim.
+    Push candidates are scored on the gated prediction under every setting but "model"."""
     post_push_gate: PostPushGate = field(default_factory=PostPushGate)
     """The gated post-push belief (`mapping.post_push.gated_belief`)."""
+    post_push_rollout: PushRollout = field(default_factory=PushRollout)
+    """The rollout of a push on the map's objects (`post_push_belief="rollout"`,
+    `rollout_veto`)."""
+    rollout_veto: bool = True
+    """Before a chosen push is executed, roll it out on the map's objects (`envs.rollout`,
+    the nominal rollout); if an object falls or tips there, the step takes its view instead
+    (`push_vetoed` in the step's record). False: every chosen push is executed (the
+    paper's)."""
     post_push_look: bool = True
     """After an executed push, fuse the wrist camera's frame where the arm leaves the shelf
     (in front of it at the tool's height, looking in along the push's entry axis), as part
@@ -160,7 +173,7 @@ class EpisodeConfig:
     return to the uniform prior, so that the look on the way out and the next views write
     them fresh instead of arguing with the pre-push evidence; push candidates are still
     scored on the predicted belief. None: the predicted belief becomes the map as it is.
-    Not applied to the oracle's map."""
+    Not applied to the rollout's or the oracle's map."""
     post_push_track: PostPushTrack = field(default_factory=PostPushTrack)
     """With `enabled`: the frame on the way out (`post_push_look`) also places the objects
     the push may have moved: each is moved by the rigid motion that best explains that frame,
@@ -220,6 +233,7 @@ class EpisodeConfig:
             )
         check_unshown_classes(self.unshown_classes)
         self.post_push_gate.validate()
+        self.post_push_rollout.validate()
         self.post_push_track.validate()
         if self.post_push_track.enabled and not self.post_push_look:
             raise ValueError(
@@ -428,10 +442,21 @@ class _Episode:
                 if self.cfg.selector.rule == "two-step":
                     d.vig_two_views = self.selector.two_view_gain(self.belief)
                 d.chosen = self.selector.choose(d.vig_best, d.options, d.vig_two_views)
+                if d.chosen is not None and view is not None and self.cfg.rollout_veto:
+                    d.vetoed = self.rollout_fails(d.chosen.push)
+                    d.chosen = None if d.vetoed else d.chosen
             if view is None and d.options:
                 d.chosen = self.selector.best(d.options)
             d.t_push = time.perf_counter() - t1
         return d
+
+    def rollout_fails(self, push: Push) -> bool:
+        """Whether the push, rolled out on the map's objects (`envs.rollout`, the nominal
+        rollout), makes one of them fall or tip."""
+        task, push_cfg, cfg = self.u.task_config, self.u.push_config, self.cfg.post_push_rollout
+        boxes = instance_boxes(self.belief, self.grid, 0, cfg.occupied_threshold, cfg.min_cells)
+        swept = push.predicted_swept(push_cfg, task.shelf)
+        return bool(rollout_falls(boxes, swept, task, push_cfg, cfg).any())
 
     def execute_view(self, view: ViewCandidate, on_waypoint) -> None:
         """Phase 2 of a view: move, render, fuse and update the belief."""
@@ -454,7 +479,8 @@ class _Episode:
 
     def execute_push(self, option: PushOption, on_waypoint) -> PushEvents:
         """Phase 2 of a push: execute it physically; its post-push belief becomes the map (the
-        predicted one, or the oracle's: the map moved by the true object motions), and with
+        predicted one, the rollout's, or the oracle's: the map moved by the true object
+        motions), and with
         `post_push_look` the frame on the way out updates it."""
         p = option.push
         parts = scene_parts(self.u) if self.post_push == "oracle" else None
@@ -464,6 +490,12 @@ class _Episode:
         forget, before = self.cfg.post_push_forget, self.belief
         if parts is not None:
             self.belief = oracle_post_push_belief(self.u, self.belief, self.grid, parts)
+        elif self.post_push == "rollout":
+            task, push_cfg = self.u.task_config, self.u.push_config
+            rollout = self.cfg.post_push_rollout
+            self.belief = rollout_post_push_belief(
+                before, self.grid, res.swept, task, push_cfg, rollout
+            )
         elif forget is not None:
             self.belief = option.belief.with_columns_forgotten(option.p_changed > forget)
         else:
@@ -507,6 +539,7 @@ class _Episode:
             vig_push=[round(o.vig_push, 3) for o in d.options],
             vig_two_views=None if d.vig_two_views is None else round(d.vig_two_views, 3),
             fall_risk=_risks(d.options),
+            push_vetoed=d.vetoed,
             push_candidates=len(d.pushes),
             certainty=round(self.certainty, 5),
             displacement_m=round(self.displacement, 4),
@@ -532,6 +565,7 @@ class _Decision:
     chosen: PushOption | None = None
     vig_best: float | None = None
     vig_two_views: float | None = None
+    vetoed: bool | None = None
     t_push: float | None = None
 
 

@@ -72,6 +72,10 @@ class StepRecord:
     fall_risk: list[float] | None = None
     """The push candidates' estimated fall risks (`SelectorConfig.fall_risk_weight` > 0);
     None when not weighed."""
+    push_vetoed: bool | None = None
+    """True: the selector chose a push, its rollout on the map made an object fall or tip
+    (`EpisodeConfig.rollout_veto`) and the step took the view instead; None when not
+    checked."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("view", "push"):
@@ -106,6 +110,7 @@ class StepRecord:
             "vig_push": self.vig_push,
             **({} if self.vig_two_views is None else {"vig_two_views": self.vig_two_views}),
             **({} if self.fall_risk is None else {"fall_risk": self.fall_risk}),
+            **({} if self.push_vetoed is None else {"push_vetoed": self.push_vetoed}),
             "push_candidates": self.push_candidates,
             **({k: getattr(self, k) for k in METRIC_KEYS} if self.scored else {}),
             "certainty": self.certainty,
@@ -146,4 +151,5 @@ class StepRecord:
             **{k: d.get(k) for k in METRIC_KEYS},
             vig_two_views=d.get("vig_two_views"),
             fall_risk=d.get("fall_risk"),
+            push_vetoed=d.get("push_vetoed"),
         )

@@ -36,9 +36,15 @@ def _fast(**selector) -> EpisodeConfig:
     """Sparse rays (every 32nd pixel of 320x240): the same code, a fraction of the time."""
     rays = VIGConfig(stride=32)
     selector = SelectorConfig(vig=rays, **selector)
-    # The post-push map as the push model leaves it: no forgetting, no look on the way out.
+    # The post-push map as the push model leaves it (gated): no rollout, no forgetting, no
+    # look on the way out, every chosen push executed.
     return EpisodeConfig(
-        view_vig=rays, selector=selector, post_push_forget=None, post_push_look=False
+        view_vig=rays,
+        selector=selector,
+        post_push_belief="gated",
+        rollout_veto=False,
+        post_push_forget=None,
+        post_push_look=False,
     )
 
 
@@ -159,6 +165,53 @@ def test_post_push_beliefs_gated_and_oracle(shelf_env):
     assert _unchanged(before_o, after_o) > 0.6 and not torch.equal(after_o.alpha, after.alpha)
     assert oracle.steps[k].sem_miou > log.steps[k].sem_miou
     assert oracle.steps[k].occ_miou > log.steps[k].occ_miou
+
+
+def test_the_rollout_moves_the_maps_objects_by_the_executed_push(shelf_env, monkeypatch):
+    """Rollout: scored as gated, so the same push; after it the map is the pre-push map with
+    the objects the simulated push moved carried along (once, on the executed stroke), the
+    rest of the map exactly as it was."""
+    gated = replace(_fast(delta_view=1e-6, push_candidates=2), post_push_belief="gated")
+    log, before, after = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", gated)
+    calls, real = [], loop.rollout_post_push_belief
+
+    def spy(before, grid, swept, task, push, cfg):
+        calls.append(swept)
+        return real(before, grid, swept, task, push, cfg)
+
+    monkeypatch.setattr(loop, "rollout_post_push_belief", spy)
+    rollout = replace(gated, post_push_belief="rollout")
+    rolled, before_r, after_r = _beliefs_around_the_push(shelf_env, "pomdp-cnabu-informed", rollout)
+    k = [s.kind for s in log.steps].index("push")
+    push = rolled.steps[k].push
+    assert push == log.steps[k].push and torch.equal(before_r.alpha, before.alpha)
+    assert len(calls) == 1 and calls[0].start == pytest.approx(push.start, abs=0.02)
+    assert 0.6 < _unchanged(before_r, after_r) < 1.0 and not torch.equal(after_r.alpha, after.alpha)
+
+
+def test_a_push_whose_rollout_knocks_an_object_over_is_vetoed(shelf_env, monkeypatch):
+    """`rollout_veto`: the chosen push is rolled out on the map first; where an object falls
+    there, the step takes its view (recorded as vetoed), else the push goes ahead as without
+    the check."""
+    cfg = replace(_fast(delta_view=1e-6, push_candidates=2), rollout_veto=True)
+    plain = scored_episode(
+        SEED, "pomdp-cnabu-informed", 3, replace(cfg, rollout_veto=False), shelf_env
+    )
+    k = [s.kind for s in plain.steps].index("push")
+    checked = []
+
+    def falls(boxes, swept, task, push, rollout, verdict):
+        checked.append(swept)
+        return torch.full((len(boxes),), verdict)
+
+    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=False))
+    ok = scored_episode(SEED, "pomdp-cnabu-informed", 3, cfg, shelf_env)
+    assert ok.steps[k].push == plain.steps[k].push and ok.steps[k].push_vetoed is False
+    assert len(checked) >= 1
+    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=True))
+    vetoed = scored_episode(SEED, "pomdp-cnabu-informed", 3, cfg, shelf_env)
+    assert vetoed.steps[k].kind == "view" and vetoed.steps[k].push_vetoed is True
+    assert plain.steps[k].push_vetoed is None
 
 
 def test_a_look_on_the_way_out_updates_the_map_after_the_push(shelf_env):

@@ -1,0 +1,365 @@
+"""The push rolled out on the map: the post-push belief of a robot that simulates what it
+believes, reading no simulator state of the scene.
+
+The map's objects (`mapping.topdown.instance_boxes`: each object instance of the belief as an
+upright box of its label) are built in a physics scene of their own, with the shelf's boards
+and walls (`shelf_scene.static_boxes`), the task's contact material and each class's density.
+The gripper body is a kinematic box that follows the executed push's tool path: in through the
+front at the push's heading, the stroke, the back-off, and out the way it came, at the push
+speed. A box's motion is where it rests after that against where it rests after the same time
+with the tool held outside the shelf (`rollout_motions`). An ensemble (`rollout_ensemble`: the
+nominal rollout and members with the boxes jittered) says which motions the map can claim:
+an object every member puts in the same place is carried there
+(`mapping.post_push.true_motion_belief`, the transfer the privileged oracle uses, here with
+the map's objects and the rollout's motions), the columns of one the members disagree about
+go back to the prior, the rest of the map stays as it was (`rollout_post_push_belief`).
+`rollout_falls` says whether the nominal rollout makes an object fall or tip.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import sapien
+import torch
+
+from mem_maniskill.envs.catalogue import object_class
+from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.envs.shelf_scene import static_boxes
+from mem_maniskill.geometry.push import PushConfig, outside_point
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import Primitives
+from mem_maniskill.mapping.post_push import (
+    PostPushGate,
+    changed_columns,
+    gated_belief,
+    true_motion_belief,
+)
+from mem_maniskill.mapping.swept import SweptVolume
+from mem_maniskill.mapping.topdown import instance_boxes
+
+
+@dataclass(frozen=True)
+class PushRollout:
+    """Settings of the rollout (`post_push_belief="rollout"`, `rollout_veto`). `shrink`,
+    `agree` and `soften` were chosen on 80 validation pushes by the map after the two views
+    that follow each (`mem eval-push-model --data`) and on the validation episodes of
+    `tasks/benchmark/val_push.yaml`."""
+
+    sim_freq: int = 100
+    """Physics steps per second (the task's rate)."""
+    shrink: float = 0.0125
+    """Each box is simulated this much smaller on every side than the map's span of its
+    columns (m): the map draws objects fatter than they are (a label's columns bleed into
+    their neighbours'), and neighbours drawn touching would shove each other along."""
+    depenetration_speed: float = 0.05
+    """Most speed at which PhysX separates boxes the map draws overlapping (m/s): they part
+    gently while settling instead of flying apart."""
+    settle_s: float = 0.3
+    """Simulated seconds before the push (the boxes come to rest; motions are measured from
+    there) and after it."""
+    occupied_threshold: float = 0.5
+    """A column holds an object where its occupancy probability exceeds this."""
+    min_cells: int = 4
+    """Object instances of fewer columns are left where they are."""
+    members: int = 4
+    """Rollouts per push: the nominal one and members - 1 with the boxes jittered."""
+    jitter: float = 0.005
+    """Std of the jittered members' box centres, per axis (m)."""
+    jitter_yaw_deg: float = 5.0
+    """Std of their yaws (deg)."""
+    agree: float = 0.035
+    """An object is carried only where every member puts its centre within this of the
+    nominal rollout's (m); the columns of one that moves with the members further apart go
+    back to the prior."""
+    min_shift: float = 0.005
+    """Objects whose centre the nominal rollout moves less than this count as unmoved (m)."""
+    soften: float = 0.9
+    """In the columns a carried object left or arrived at, only 1 - this of the evidence is
+    kept (the labels stay; the views after the push decide)."""
+    seed: int = 0
+    """Seed of the members' jitter."""
+
+    def validate(self, prefix: str = "post_push_rollout.") -> None:
+        if self.sim_freq < 10:
+            raise ValueError(f"{prefix}sim_freq={self.sim_freq}: must be >= 10")
+        if not 0.0 <= self.shrink < 0.05:
+            raise ValueError(f"{prefix}shrink={self.shrink}: allowed [0, 0.05) m")
+        if not 0.0 <= self.soften <= 1.0:
+            raise ValueError(f"{prefix}soften={self.soften}: allowed [0, 1]")
+        if self.members < 1:
+            raise ValueError(f"{prefix}members={self.members}: must be >= 1")
+        if self.jitter < 0 or self.jitter_yaw_deg < 0:
+            raise ValueError(
+                f"{prefix}jitter={self.jitter}, jitter_yaw_deg={self.jitter_yaw_deg}: must be >= 0"
+            )
+        if self.agree <= 0 or self.min_shift < 0:
+            raise ValueError(
+                f"{prefix}agree={self.agree}, min_shift={self.min_shift}: need agree > 0, "
+                "min_shift >= 0"
+            )
+        if self.depenetration_speed <= 0:
+            raise ValueError(f"{prefix}depenetration_speed={self.depenetration_speed}: must be > 0")
+        if self.settle_s < 0:
+            raise ValueError(f"{prefix}settle_s={self.settle_s}: must be >= 0")
+        if not 0.0 < self.occupied_threshold < 1.0:
+            raise ValueError(
+                f"{prefix}occupied_threshold={self.occupied_threshold}: allowed (0, 1)"
+            )
+        if self.min_cells < 1:
+            raise ValueError(f"{prefix}min_cells={self.min_cells}: must be >= 1")
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+def tool_path(swept: SweptVolume, push: PushConfig, task: ShelfTaskConfig) -> np.ndarray:
+    """[5, 2] the corners (x, y) of a push's tool-point path: from the pre-approach point in
+    to the start, the stroke, the back-off and straight out again."""
+    s, e = np.asarray(swept.start, float), np.asarray(swept.end, float)
+    d = (e - s) / max(float(np.linalg.norm(e - s)), 1e-9)
+    back = e - push.back_off * d
+    corners = [
+        outside_point(s, swept.heading, push, task.shelf),
+        s,
+        e,
+        back,
+        outside_point(back, swept.heading, push, task.shelf),
+    ]
+    return np.asarray(corners)
+
+
+def _dense(corners: np.ndarray, step: float) -> np.ndarray:
+    """Points `step` apart along the polyline `corners`."""
+    out = [corners[:1]]
+    for a, b in zip(corners[:-1], corners[1:]):
+        n = max(1, int(math.ceil(float(np.linalg.norm(b - a)) / step)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
+
+
+class _Scene:
+    """The rollout's physics scene: shelf, the map's boxes and the kinematic gripper body."""
+
+    def __init__(self, task: ShelfTaskConfig, boxes: Primitives, cfg: PushRollout):
+        self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
+        self.scene.set_timestep(1.0 / cfg.sim_freq)
+        ph = task.physics
+        self.material = sapien.physx.PhysxMaterial(
+            ph.static_friction, ph.dynamic_friction, ph.restitution
+        )
+        for box in static_boxes(task):
+            b = self.scene.create_actor_builder()
+            b.add_box_collision(half_size=[v / 2 for v in box.size], material=self.material)
+            b.set_initial_pose(sapien.Pose(p=list(box.center)))
+            b.build_static(name=box.name)
+        self.objects = [self._object(boxes, r, cfg) for r in range(len(boxes))]
+
+    def _object(self, boxes: Primitives, r: int, cfg: PushRollout) -> sapien.Entity:
+        half = np.maximum(boxes.size[r].numpy() / 2 - cfg.shrink, 0.002)
+        half[2] = max(float(boxes.size[r, 2]) / 2 - cfg.shrink / 2, 0.002)
+        b = self.scene.create_actor_builder()
+        density = object_class(int(boxes.label[r])).density
+        b.add_box_collision(half_size=half.tolist(), material=self.material, density=density)
+        pose = boxes.pose[r].numpy()
+        yaw = math.atan2(pose[1, 0], pose[0, 0])
+        b.set_initial_pose(sapien.Pose(p=(pose[:3, 3] + [0, 0, 1e-3]).tolist(), q=_yaw_quat(yaw)))
+        entity = b.build(name=f"map_object_{r}")
+        body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+        body.max_depenetration_velocity = cfg.depenetration_speed
+        return entity
+
+    def tool(self, swept: SweptVolume, push: PushConfig) -> sapien.Entity:
+        """The gripper body as a kinematic box; its pose is the tool point's (x, y) at z = 0
+        (the body spans `swept.z`)."""
+        back, ahead = -push.tool_back, push.tool_ahead
+        r, lf = push.body_across(swept.roll)
+        z0, z1 = swept.z
+        b = self.scene.create_actor_builder()
+        offset = sapien.Pose(p=[(back + ahead) / 2, (r + lf) / 2, (z0 + z1) / 2])
+        half = [(ahead - back) / 2, (lf - r) / 2, (z1 - z0) / 2]
+        b.add_box_collision(offset, half_size=half, material=self.material)
+        return b.build_kinematic(name="tool")
+
+    def poses(self) -> torch.Tensor:
+        """[N, 4, 4] world poses of the map's boxes."""
+        if not self.objects:
+            return torch.zeros(0, 4, 4)
+        mats = np.stack([o.pose.to_transformation_matrix() for o in self.objects])
+        return torch.tensor(mats, dtype=torch.float64)
+
+    def run(self, seconds: float, freq: int) -> None:
+        for _ in range(int(round(seconds * freq))):
+            self.scene.step()
+
+
+def _rest_poses(
+    boxes: Primitives,
+    path: np.ndarray,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout,
+) -> torch.Tensor:
+    """[N, 4, 4] where the boxes rest after settling, the tool following `path` [T, 2] one
+    point per physics step (a path of one point: the tool stays there), and settling again."""
+    sim = _Scene(task, boxes, cfg)
+    tool = sim.tool(swept, push)
+    body = tool.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    q = _yaw_quat(swept.heading)
+    tool.set_pose(sapien.Pose(p=[*path[0], 0.0], q=q))
+    body.kinematic_target = tool.pose
+    sim.run(cfg.settle_s, cfg.sim_freq)
+    for p in path[1:]:
+        body.kinematic_target = sapien.Pose(p=[float(p[0]), float(p[1]), 0.0], q=q)
+        sim.scene.step()
+    sim.run(cfg.settle_s, cfg.sim_freq)
+    return sim.poses()
+
+
+def rollout_motions(
+    boxes: Primitives,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout = PushRollout(),
+) -> torch.Tensor:
+    """[N + 1, 4, 4] each box's (instance id's) rigid motion due to the push, row 0 the
+    identity (the layout of `mapping.post_push.object_motions`): where it rests after the
+    rollout against where it rests after the same time with the tool held outside the shelf
+    (the same deterministic physics), so that boxes the map draws overlapping, which part as
+    they settle, do not count as pushed."""
+    path = _dense(tool_path(swept, push, task), push.speed / cfg.sim_freq)
+    pushed = _rest_poses(boxes, path, swept, task, push, cfg)
+    still = _rest_poses(boxes, np.repeat(path[:1], len(path), axis=0), swept, task, push, cfg)
+    out = torch.eye(4, dtype=torch.float64).repeat(len(boxes) + 1, 1, 1)
+    if len(boxes):
+        out[boxes.instance] = pushed @ torch.linalg.inv(still)
+    return out.float()
+
+
+def _jittered(boxes: Primitives, rng: np.random.RandomState, cfg: PushRollout) -> Primitives:
+    """The boxes with their centres moved by a planar normal offset (std `cfg.jitter`) and
+    their yaws by one of std `cfg.jitter_yaw_deg`: the map's uncertainty about where they
+    stand."""
+    n = len(boxes)
+    pose = boxes.pose.clone()
+    pose[:, :2, 3] += torch.from_numpy(rng.normal(0.0, cfg.jitter, (n, 2))).float()
+    yaw = torch.from_numpy(np.radians(rng.normal(0.0, cfg.jitter_yaw_deg, n))).float()
+    c, s = torch.cos(yaw), torch.sin(yaw)
+    turn = torch.eye(4).repeat(n, 1, 1)
+    turn[:, 0, 0], turn[:, 0, 1], turn[:, 1, 0], turn[:, 1, 1] = c, -s, s, c
+    pose[:, :3, :3] = turn[:, :3, :3] @ pose[:, :3, :3]
+    return Primitives(boxes.kind, pose, boxes.size, boxes.label, boxes.instance)
+
+
+def _centres_after(boxes: Primitives, motions: torch.Tensor) -> torch.Tensor:
+    """[N, 3] where each box's centre goes under its motion."""
+    m = motions[boxes.instance].double()
+    c = boxes.pose[:, :3, 3].double()
+    return ((m[:, :3, :3] @ c[..., None])[..., 0] + m[:, :3, 3]).float()
+
+
+@dataclass
+class RolloutOutcome:
+    """The ensemble's prediction of a push on the map's boxes."""
+
+    boxes: Primitives
+    motions: torch.Tensor
+    """[N + 1, 4, 4] the nominal rollout's motions (`rollout_motions`)."""
+    shift: torch.Tensor
+    """[N] how far each box's centre moves in the nominal rollout (m)."""
+    spread: torch.Tensor
+    """[N] the farthest any other member puts that centre from the nominal one (m)."""
+
+    def motions_of(self, keep: torch.Tensor) -> torch.Tensor:
+        """[N + 1, 4, 4] the nominal motions of the boxes where `keep` [N] is true, the
+        identity for the others."""
+        out = torch.eye(4).repeat(len(self.motions), 1, 1)
+        ids = self.boxes.instance[keep]
+        out[ids] = self.motions[ids]
+        return out
+
+    def agreed(self, cfg: PushRollout) -> torch.Tensor:
+        """[N] the boxes that move (by more than `cfg.min_shift`) and on whose place the
+        members agree (within `cfg.agree`)."""
+        return (self.shift > cfg.min_shift) & (self.spread <= cfg.agree)
+
+    def disputed(self, cfg: PushRollout) -> torch.Tensor:
+        """[N] the boxes that move and on whose place the members disagree."""
+        return (self.shift > cfg.min_shift) & (self.spread > cfg.agree)
+
+
+def rollout_ensemble(
+    boxes: Primitives,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout = PushRollout(),
+) -> RolloutOutcome:
+    """The nominal rollout and `cfg.members` - 1 more with the boxes jittered (`_jittered`,
+    a fixed random stream: the same map and push give the same outcome)."""
+    motions = rollout_motions(boxes, swept, task, push, cfg)
+    nominal = _centres_after(boxes, motions)
+    spread = torch.zeros(len(boxes))
+    rng = np.random.RandomState(cfg.seed)
+    for _ in range(cfg.members - 1):
+        member = rollout_motions(_jittered(boxes, rng, cfg), swept, task, push, cfg)
+        spread = torch.maximum(spread, (_centres_after(boxes, member) - nominal).norm(dim=-1))
+    shift = (nominal - boxes.pose[:, :3, 3]).norm(dim=-1)
+    return RolloutOutcome(boxes, motions, shift, spread)
+
+
+def rollout_falls(
+    boxes: Primitives,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout = PushRollout(),
+) -> torch.Tensor:
+    """[N] bool: the boxes the nominal rollout makes fall or tip, by the task's rule (the
+    centre leaves the board or drops `physics.fall_depth` below where it stood; the up axis
+    tilts more than `physics.tip_deg`)."""
+    motions = rollout_motions(boxes, swept, task, push, cfg)
+    centre = _centres_after(boxes, motions)
+    sh, ph = task.shelf, task.physics
+    off = (
+        (centre[:, 0].abs() > sh.width / 2)
+        | (centre[:, 1] < sh.front_y)
+        | (centre[:, 1] > sh.front_y + sh.depth)
+    )
+    dropped = centre[:, 2] < boxes.pose[:, 2, 3] - ph.fall_depth
+    up = motions[boxes.instance][:, 2, 2]
+    return off | dropped | (up < math.cos(math.radians(ph.tip_deg)))
+
+
+def rollout_post_push_belief(
+    before: Belief,
+    grid: GridSpec,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout = PushRollout(),
+) -> Belief:
+    """The map after a push from the map before it (`before`, batch element 0's objects for
+    every element): the objects the ensemble agrees on carried by the nominal rollout's
+    motion, their evidence softened by `cfg.soften` in the columns they left or arrived at;
+    the columns a disputed object (it moves, the members disagree where to) leaves or would
+    arrive at back at the uniform prior, for the views after the push to write; everything
+    else exactly as it was."""
+    boxes = instance_boxes(before, grid, 0, cfg.occupied_threshold, cfg.min_cells)
+    outcome = rollout_ensemble(boxes, swept, task, push, cfg)
+    carried = true_motion_belief(before, grid, boxes, outcome.motions_of(outcome.agreed(cfg)))
+    changed = changed_columns(before, carried)
+    if cfg.soften > 0.0:
+        soft = PostPushGate(low=0.0, high=1.0, soften=cfg.soften)
+        carried = gated_belief(before, carried, changed.float(), changed, soft)
+    disputed = outcome.disputed(cfg)
+    if not disputed.any():
+        return carried
+    guess = true_motion_belief(before, grid, boxes, outcome.motions_of(disputed))
+    return carried.with_columns_forgotten(changed_columns(before, guess) & ~changed)

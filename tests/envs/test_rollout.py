@@ -1,0 +1,150 @@
+"""The push rolled out on the map's own objects: the map's instances as boxes, real SAPIEN
+physics with the shelf and the gripper body, the pushed object's cells carried along."""
+
+import math
+
+import pytest
+import torch
+
+from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.envs.rollout import (
+    PushRollout,
+    RolloutOutcome,
+    rollout_ensemble,
+    rollout_falls,
+    rollout_motions,
+    rollout_post_push_belief,
+    tool_path,
+)
+from mem_maniskill.geometry.push import PushConfig, swept_volume
+from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import BOX, Primitives, ground_truth
+from mem_maniskill.mapping.topdown import instance_boxes
+
+TASK = ShelfTaskConfig()
+PUSH = PushConfig()
+GRID = GridSpec.preset("coarse", TASK.shelf.interior_min)  # 1 cm cells on the board
+
+
+def _boxes(centres: list[tuple[float, float, float]], size=(0.06, 0.04, 0.08)) -> Primitives:
+    """Upright boxes at (x, y, yaw), labels 3, 5, 7, ..., one object each, on the board."""
+    pose = torch.eye(4).repeat(len(centres), 1, 1)
+    for i, (x, y, yaw) in enumerate(centres):
+        c, s = math.cos(yaw), math.sin(yaw)
+        pose[i, :2, :2] = torch.tensor([[c, -s], [s, c]])
+        pose[i, :3, 3] = torch.tensor([x, y, TASK.shelf.board_z + size[2] / 2])
+    n = len(centres)
+    return Primitives(
+        torch.full((n,), BOX),
+        pose,
+        torch.tensor([size] * n),
+        torch.arange(3, 3 + 2 * n, 2),
+        torch.arange(1, n + 1),
+    )
+
+
+def _exact(prims: Primitives) -> Belief:
+    """A confident belief of the objects' occupancy and top-down labels."""
+    gt = ground_truth(prims, GRID)
+    b = Belief.prior(GRID, 15)
+    b.alpha[0] = torch.where(gt.occupancy, 40.0, 1.0)
+    b.beta[0] = torch.where(gt.occupancy, 1.0, 40.0)
+    b.lam[0].scatter_(0, gt.semantics[None], 80.0)
+    return b
+
+
+def _centre_shift(boxes: Primitives, motions: torch.Tensor) -> torch.Tensor:
+    """[N, 3] how far each box's centre moves under its motion."""
+    m = motions[boxes.instance].double()
+    c = boxes.pose[:, :3, 3].double()
+    return ((m[:, :3, :3] @ c[..., None])[..., 0] + m[:, :3, 3] - c).float()
+
+
+def test_the_maps_objects_become_boxes_of_their_place_size_and_label():
+    truth = _boxes([(-0.1, 0.85, 0.0), (0.15, 0.9, math.radians(30))])
+    boxes = instance_boxes(_exact(truth), GRID)
+    assert boxes.label.tolist() == [3, 5] and boxes.instance.tolist() == [1, 2]
+    assert torch.allclose(boxes.pose[:, :2, 3], truth.pose[:, :2, 3], atol=0.006)
+    # The first spans its columns: 6 x 4 cm (+ a cell), 8 cm tall.
+    long_, short = boxes.size[0, :2].max(), boxes.size[0, :2].min()
+    assert long_ == pytest.approx(0.07, abs=0.011) and short == pytest.approx(0.05, abs=0.011)
+    assert boxes.size[:, 2].tolist() == pytest.approx([0.08, 0.08], abs=0.011)
+    yaw = math.degrees(math.atan2(boxes.pose[1, 1, 0], boxes.pose[1, 0, 0])) % 180
+    assert min(abs(yaw - 30), abs(yaw - 210)) < 8  # along the second one's long side
+
+
+def test_a_push_moves_the_pushed_object_along_the_stroke_and_leaves_the_rest():
+    """A squat box (it slides rather than tips) in front of the stroke, another out of reach."""
+    boxes = _boxes([(0.0, 0.85, 0.0), (0.25, 0.98, 0.0)], size=(0.06, 0.06, 0.05))
+    swept = swept_volume((0.0, 0.80), (0.0, 0.90), math.pi / 2, 0, PUSH, TASK.shelf)
+    path = tool_path(swept, PUSH, TASK)
+    assert path[0, 1] < TASK.shelf.front_y and path[-1, 1] < TASK.shelf.front_y  # in and out
+    motions = rollout_motions(boxes, swept, TASK, PUSH)
+    shift = _centre_shift(boxes, motions)
+    # The tip ends at 0.91, so the box's back face (at 0.82 before) reaches about there.
+    assert 0.05 < float(shift[0, 1]) < 0.10 and abs(float(shift[0, 0])) < 0.02
+    assert float(shift[1].norm()) < 0.002 and torch.allclose(motions[0], torch.eye(4))
+
+    outcome = rollout_ensemble(boxes, swept, TASK, PUSH)
+    assert float(outcome.spread[0]) < PushRollout().agree  # the members agree on it
+    assert not rollout_falls(boxes, swept, TASK, PUSH).any()
+
+    before = _exact(boxes)
+    after = rollout_post_push_belief(before, GRID, swept, TASK, PUSH)
+    labels = after.semantic_map()[0]
+    i = int((0.0 - GRID.origin[0]) / GRID.voxel_size)
+    ahead = int((0.85 + float(shift[0, 1]) - GRID.origin[1]) / GRID.voxel_size)
+    behind = int((0.825 - GRID.origin[1]) / GRID.voxel_size)
+    assert labels[i, ahead] == 3 and labels[i, behind] == 0  # the box's cells went with it
+    far = ground_truth(_boxes([(0.25, 0.98, 0.0)], size=(0.06, 0.06, 0.05)), GRID).occupancy
+    assert torch.equal(after.alpha[0][far], before.alpha[0][far])  # the other one: as it was
+
+
+def test_a_tall_narrow_object_pushed_low_tips_over_in_the_rollout():
+    boxes = _boxes([(0.0, 0.85, 0.0)], size=(0.04, 0.03, 0.16))
+    swept = swept_volume((0.0, 0.80), (0.0, 0.92), math.pi / 2, 0, PUSH, TASK.shelf)
+    assert rollout_falls(boxes, swept, TASK, PUSH).tolist() == [True]
+
+
+def test_only_objects_that_move_and_on_whose_place_the_members_agree_are_carried():
+    boxes = _boxes([(-0.2, 0.8, 0.0), (0.0, 0.8, 0.0), (0.2, 0.8, 0.0)])
+    motions = torch.eye(4).repeat(4, 1, 1)
+    motions[1:, 1, 3] = 0.05  # all three move 5 cm ...
+    outcome = RolloutOutcome(
+        boxes, motions, torch.tensor([0.05, 0.05, 0.002]), torch.tensor([0.01, 0.05, 0.0])
+    )
+    cfg = PushRollout(agree=0.02, min_shift=0.005)
+    # ... the first moves and the members agree, they disagree on the second, the third
+    # barely moves.
+    assert outcome.agreed(cfg).tolist() == [True, False, False]
+    assert outcome.disputed(cfg).tolist() == [False, True, False]
+    kept = outcome.motions_of(outcome.agreed(cfg))
+    assert torch.equal(kept[1], motions[1]) and torch.equal(kept[2], torch.eye(4))
+    assert torch.equal(kept[3], torch.eye(4)) and torch.equal(kept[0], torch.eye(4))
+
+
+def test_boxes_drawn_overlapping_part_without_counting_as_pushed():
+    """Two boxes the map draws overlapping, far from the stroke: they part as they settle,
+    the same in the rollout and with the tool held outside, so neither counts as moved."""
+    boxes = _boxes([(-0.25, 0.95, 0.0), (-0.22, 0.95, 0.0), (0.1, 0.85, 0.0)])
+    swept = swept_volume((0.1, 0.80), (0.1, 0.88), math.pi / 2, 0, PUSH, TASK.shelf)
+    shift = _centre_shift(boxes, rollout_motions(boxes, swept, TASK, PUSH, PushRollout(shrink=0)))
+    assert shift[:2].norm(dim=-1).max() < 0.002 and float(shift[2, 1]) > 0.02
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("shrink", 0.05),
+        ("soften", 1.5),
+        ("settle_s", -1.0),
+        ("min_cells", 0),
+        ("sim_freq", 5),
+        ("members", 0),
+        ("agree", 0.0),
+    ],
+)
+def test_bad_settings_name_the_field(field, value):
+    with pytest.raises(ValueError, match=f"post_push_rollout.{field}={value}"):
+        PushRollout(**{field: value}).validate()
