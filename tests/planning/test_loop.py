@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from mem_maniskill.envs.config import WristCamera
+from mem_maniskill.envs.rollout import PushRollout
 from mem_maniskill.eval.episode import scored_episode
 from mem_maniskill.geometry.camera import look_at_pose
 from mem_maniskill.geometry.shelf import ShelfGeometry
@@ -270,8 +271,11 @@ def test_certainty_and_bad_inputs():
         EpisodeConfig(random_push=RandomPushConfig(max_tries=0)).validate()
     with pytest.raises(ValueError, match="post_push_forget=1.0"):
         EpisodeConfig(post_push_forget=1.0).validate()
-    with pytest.raises(ValueError, match="post_push_belief='true': allowed model, gated, oracle"):
+    allowed = "allowed model, gated, rollout, oracle"
+    with pytest.raises(ValueError, match=f"post_push_belief='true': {allowed}"):
         EpisodeConfig(post_push_belief="true").validate()
+    with pytest.raises(ValueError, match="post_push_rollout.members=0"):
+        EpisodeConfig(post_push_rollout=PushRollout(members=0)).validate()
     with pytest.raises(ValueError, match=r"post_push_gate.soften=1.5: allowed \[0, 1\]"):
         EpisodeConfig(post_push_gate=PostPushGate(soften=1.5)).validate()
     with pytest.raises(ValueError, match="post_push_track.enabled=True: needs post_push_look"):
