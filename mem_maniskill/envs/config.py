@@ -21,6 +21,11 @@ from mem_maniskill.geometry.push import PushConfig
 from mem_maniskill.geometry.shelf import ShelfGeometry
 from mem_maniskill.resources import data_dir
 
+PHYSICS_HZ = 100
+"""Physics steps per second of the task's simulation (and of the push rollout's, by default)."""
+CONTROL_HZ = 20
+"""Control steps per second of the task."""
+
 Vec3 = tuple[float, float, float]
 Joints = tuple[float, float, float, float, float, float]
 

@@ -26,7 +26,7 @@ import sapien
 import torch
 
 from mem_maniskill.envs.catalogue import object_class
-from mem_maniskill.envs.config import ShelfTaskConfig
+from mem_maniskill.envs.config import PHYSICS_HZ, ShelfTaskConfig
 from mem_maniskill.envs.shelf_scene import static_boxes
 from mem_maniskill.geometry.push import PushConfig, outside_point
 from mem_maniskill.mapping.belief import Belief
@@ -49,7 +49,7 @@ class PushRollout:
     that follow each (`mem eval-push-model --data`) and on the validation episodes of
     `tasks/benchmark/val_push.yaml`."""
 
-    sim_freq: int = 100
+    sim_freq: int = PHYSICS_HZ
     """Physics steps per second (the task's rate)."""
     shrink: float = 0.0125
     """Each box is simulated this much smaller on every side than the map's span of its

@@ -22,7 +22,7 @@ from mani_skill.utils.structs.types import GPUMemoryConfig, SimConfig
 from mem_maniskill.envs import skills
 from mem_maniskill.envs.catalogue import BACKGROUND_LABEL, IGNORE_LABEL
 from mem_maniskill.envs.collision import CollisionWorld
-from mem_maniskill.envs.config import MotionConfig, ShelfTaskConfig
+from mem_maniskill.envs.config import CONTROL_HZ, PHYSICS_HZ, MotionConfig, ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement, sample_layout
 from mem_maniskill.envs.motion import ArmMove, CollisionCheck, MotionPlanner
 from mem_maniskill.envs.pushing import PushPlan, PushProblem, PushResult
@@ -171,8 +171,8 @@ class MEMShelfEnv(BaseEnv):
     @property
     def _default_sim_config(self):
         return SimConfig(
-            sim_freq=100,
-            control_freq=20,
+            sim_freq=PHYSICS_HZ,
+            control_freq=CONTROL_HZ,
             gpu_memory_config=GPUMemoryConfig(
                 found_lost_pairs_capacity=2**25,
                 max_rigid_patch_count=2**19,
