@@ -139,6 +139,10 @@ class ObjectPhysics:
         if not 0.0 < self.tip_deg < 90.0:
             raise ValueError(f"physics.tip_deg={self.tip_deg}: allowed (0, 90)")
 
+    def tipped(self, up_z):
+        """Where the world-z components `up_z` of objects' up axes tilt past `tip_deg`."""
+        return up_z < math.cos(math.radians(self.tip_deg))
+
 
 @dataclass
 class SeedSplits:

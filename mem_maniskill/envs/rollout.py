@@ -28,7 +28,7 @@ import torch
 from mem_maniskill.envs.catalogue import object_class
 from mem_maniskill.envs.config import PHYSICS_HZ, ShelfTaskConfig
 from mem_maniskill.envs.shelf_scene import static_boxes
-from mem_maniskill.geometry.push import PushConfig, outside_point
+from mem_maniskill.geometry.push import PushConfig, tool_corners
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import Primitives
@@ -113,24 +113,14 @@ class PushRollout:
             raise ValueError(f"{prefix}min_cells={self.min_cells}: must be >= 1")
 
 
+def map_boxes(belief: Belief, grid: GridSpec, cfg: PushRollout = PushRollout()) -> Primitives:
+    """The objects of batch element 0 of `belief` that a rollout simulates
+    (`instance_boxes` at the rollout's `occupied_threshold` and `min_cells`)."""
+    return instance_boxes(belief, grid, 0, cfg.occupied_threshold, cfg.min_cells)
+
+
 def _yaw_quat(yaw: float) -> list[float]:
     return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-
-
-def tool_path(swept: SweptVolume, push: PushConfig, task: ShelfTaskConfig) -> np.ndarray:
-    """[5, 2] the corners (x, y) of a push's tool-point path: from the pre-approach point in
-    to the start, the stroke, the back-off and straight out again."""
-    s, e = np.asarray(swept.start, float), np.asarray(swept.end, float)
-    d = (e - s) / max(float(np.linalg.norm(e - s)), 1e-9)
-    back = e - push.back_off * d
-    corners = [
-        outside_point(s, swept.heading, push, task.shelf),
-        s,
-        e,
-        back,
-        outside_point(back, swept.heading, push, task.shelf),
-    ]
-    return np.asarray(corners)
 
 
 def _dense(corners: np.ndarray, step: float) -> np.ndarray:
@@ -148,6 +138,7 @@ class _Scene:
     def __init__(self, task: ShelfTaskConfig, boxes: Primitives, cfg: PushRollout):
         self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
         self.scene.set_timestep(1.0 / cfg.sim_freq)
+        self.freq = cfg.sim_freq
         ph = task.physics
         self.material = sapien.physx.PhysxMaterial(
             ph.static_friction, ph.dynamic_friction, ph.restitution
@@ -192,8 +183,9 @@ class _Scene:
         mats = np.stack([o.pose.to_transformation_matrix() for o in self.objects])
         return torch.tensor(mats, dtype=torch.float64)
 
-    def run(self, seconds: float, freq: int) -> None:
-        for _ in range(int(round(seconds * freq))):
+    def run(self, seconds: float) -> None:
+        """Step the physics for `seconds` of simulated time."""
+        for _ in range(int(round(seconds * self.freq))):
             self.scene.step()
 
 
@@ -213,11 +205,11 @@ def _rest_poses(
     q = _yaw_quat(swept.heading)
     tool.set_pose(sapien.Pose(p=[*path[0], 0.0], q=q))
     body.kinematic_target = tool.pose
-    sim.run(cfg.settle_s, cfg.sim_freq)
+    sim.run(cfg.settle_s)
     for p in path[1:]:
         body.kinematic_target = sapien.Pose(p=[float(p[0]), float(p[1]), 0.0], q=q)
         sim.scene.step()
-    sim.run(cfg.settle_s, cfg.sim_freq)
+    sim.run(cfg.settle_s)
     return sim.poses()
 
 
@@ -233,7 +225,8 @@ def rollout_motions(
     rollout against where it rests after the same time with the tool held outside the shelf
     (the same deterministic physics), so that boxes the map draws overlapping, which part as
     they settle, do not count as pushed."""
-    path = _dense(tool_path(swept, push, task), push.speed / cfg.sim_freq)
+    corners = tool_corners(swept.start, swept.end, swept.heading, push, task.shelf)
+    path = _dense(corners, push.speed / cfg.sim_freq)
     pushed = _rest_poses(boxes, path, swept, task, push, cfg)
     still = _rest_poses(boxes, np.repeat(path[:1], len(path), axis=0), swept, task, push, cfg)
     out = torch.eye(4, dtype=torch.float64).repeat(len(boxes) + 1, 1, 1)
@@ -321,20 +314,14 @@ def rollout_falls(
     push: PushConfig,
     cfg: PushRollout = PushRollout(),
 ) -> torch.Tensor:
-    """[N] bool: the boxes the nominal rollout makes fall or tip, by the task's rule (the
-    centre leaves the board or drops `physics.fall_depth` below where it stood; the up axis
-    tilts more than `physics.tip_deg`)."""
+    """[N] bool: the boxes the nominal rollout makes fall or tip: the centre leaves the
+    board (`ShelfGeometry.off_board`) or drops `physics.fall_depth` below where it stood, or
+    the up axis tilts past `physics.tip_deg` (`ObjectPhysics.tipped`)."""
     motions = rollout_motions(boxes, swept, task, push, cfg)
     centre = _centres_after(boxes, motions)
-    sh, ph = task.shelf, task.physics
-    off = (
-        (centre[:, 0].abs() > sh.width / 2)
-        | (centre[:, 1] < sh.front_y)
-        | (centre[:, 1] > sh.front_y + sh.depth)
-    )
-    dropped = centre[:, 2] < boxes.pose[:, 2, 3] - ph.fall_depth
+    dropped = centre[:, 2] < boxes.pose[:, 2, 3] - task.physics.fall_depth
     up = motions[boxes.instance][:, 2, 2]
-    return off | dropped | (up < math.cos(math.radians(ph.tip_deg)))
+    return task.shelf.off_board(centre[:, 0], centre[:, 1]) | dropped | task.physics.tipped(up)
 
 
 def rollout_post_push_belief(
@@ -351,7 +338,7 @@ def rollout_post_push_belief(
     the columns a disputed object (it moves, the members disagree where to) leaves or would
     arrive at back at the uniform prior, for the views after the push to write; everything
     else exactly as it was."""
-    boxes = instance_boxes(before, grid, 0, cfg.occupied_threshold, cfg.min_cells)
+    boxes = map_boxes(before, grid, cfg)
     outcome = rollout_ensemble(boxes, swept, task, push, cfg)
     carried = true_motion_belief(before, grid, boxes, outcome.motions_of(outcome.agreed(cfg)))
     changed = changed_columns(before, carried)

@@ -352,9 +352,8 @@ class MEMShelfEnv(BaseEnv):
         qx, qy = poses[..., 4], poses[..., 5]
         up_z = 1 - 2 * (qx * qx + qy * qy)
         x, y, z = poses[..., 0], poses[..., 1], poses[..., 2]
-        off_board = (x.abs() > sh.width / 2) | (y < sh.front_y) | (y > sh.front_y + sh.depth)
-        fell = active & ((z < sh.board_z - ph.fall_depth) | off_board)
-        tipped = active & ~fell & (up_z < math.cos(math.radians(ph.tip_deg)))
+        fell = active & ((z < sh.board_z - ph.fall_depth) | sh.off_board(x, y))
+        tipped = active & ~fell & ph.tipped(up_z)
         return fell, tipped
 
     def evaluate(self) -> dict:

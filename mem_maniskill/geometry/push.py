@@ -212,6 +212,17 @@ def outside_point(p, yaw: float, cfg: PushConfig, shelf: ShelfGeometry) -> np.nd
     return q - a * max(0.0, q[1] - front) / a[1]
 
 
+def tool_corners(start, end, yaw: float, cfg: PushConfig, shelf: ShelfGeometry) -> np.ndarray:
+    """[5, 2] the corners (x, y) of a push's tool-point path at `yaw`: the pre-approach point,
+    the stroke's start and end, the point it backs off to (`back_off`), and where it leaves
+    the shelf straight back along its axis (`outside_point`)."""
+    s, e = _point(start), _point(end)
+    d = (e - s) / max(np.linalg.norm(e - s), 1e-9)
+    back = e - cfg.back_off * d
+    out = (outside_point(s, yaw, cfg, shelf), s, e, back, outside_point(back, yaw, cfg, shelf))
+    return np.stack(out)
+
+
 def approach_corridors(
     start, end, yaw: float, roll: int, cfg: PushConfig, shelf: ShelfGeometry
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -219,11 +230,5 @@ def approach_corridors(
     sweeps on its way in (from the pre-approach point to `start`) and on its way out (from
     backing off the stroke's end back out along its axis): the paths on which a push
     should touch nothing (`planning.approach.approach_clear`)."""
-    s, e = _point(start), _point(end)
-    d = (e - s) / max(np.linalg.norm(e - s), 1e-9)
-    back = e - cfg.back_off * d
-
-    def corridor(inner: np.ndarray) -> np.ndarray:
-        return body_footprint(outside_point(inner, yaw, cfg, shelf), inner, yaw, roll, cfg)
-
-    return corridor(s), corridor(back)
+    pre, s, _, back, out = tool_corners(start, end, yaw, cfg, shelf)
+    return body_footprint(pre, s, yaw, roll, cfg), body_footprint(out, back, yaw, roll, cfg)

@@ -81,3 +81,7 @@ class ShelfGeometry:
     @property
     def interior_max(self) -> tuple[float, float, float]:
         return (self.width / 2, self.front_y + self.depth, self.board_z + self.clear_height)
+
+    def off_board(self, x, y):
+        """Where points (x, y) (tensors or arrays) lie outside the board's footprint."""
+        return (abs(x) > self.width / 2) | (y < self.front_y) | (y > self.front_y + self.depth)

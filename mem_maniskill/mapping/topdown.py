@@ -77,8 +77,9 @@ def instance_boxes(
         local = (xy - centre) @ np.stack([axis, [-axis[1], axis[0]]], axis=1)
         lo, hi = local.min(axis=0), local.max(axis=0)
         mid = centre + ((lo + hi) / 2) @ np.stack([axis, [-axis[1], axis[0]]])
-        tops = [np.flatnonzero(occ[i, j]).max() + 1 for i, j in ij if occ[i, j].any()]
-        height = vs * (np.percentile(tops, 90) if tops else 1.0)
+        cols = occ[ij[:, 0], ij[:, 1]]  # [n, Z]
+        tops = (cols.shape[1] - np.argmax(cols[:, ::-1], axis=1))[cols.any(axis=1)]
+        height = vs * (np.percentile(tops, 90) if len(tops) else 1.0)
         label = int(np.bincount(maps["labels"][inst == k]).argmax())
         rows.append((mid, yaw, (*(hi - lo + vs), height), label, k))
     pose = torch.eye(4).repeat(len(rows), 1, 1)

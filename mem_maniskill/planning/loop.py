@@ -35,7 +35,12 @@ from mem_maniskill.cnabu.inference import (
 )
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.privileged import oracle_post_push_belief, scene_parts
-from mem_maniskill.envs.rollout import PushRollout, rollout_falls, rollout_post_push_belief
+from mem_maniskill.envs.rollout import (
+    PushRollout,
+    map_boxes,
+    rollout_falls,
+    rollout_post_push_belief,
+)
 from mem_maniskill.mapping.belief import PRIOR_VARIANCE, Belief
 from mem_maniskill.mapping.fusion import Evidence, FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
@@ -46,7 +51,6 @@ from mem_maniskill.mapping.post_push import (
     PostPushTrack,
     tracked_belief,
 )
-from mem_maniskill.mapping.topdown import instance_boxes
 from mem_maniskill.planning.approach import ApproachConfig, approach_clear
 from mem_maniskill.planning.informed import InformedPushConfig, InformedPushSampler
 from mem_maniskill.planning.proposers import (
@@ -454,7 +458,7 @@ class _Episode:
         """Whether the push, rolled out on the map's objects (`envs.rollout`, the nominal
         rollout), makes one of them fall or tip."""
         task, push_cfg, cfg = self.u.task_config, self.u.push_config, self.cfg.post_push_rollout
-        boxes = instance_boxes(self.belief, self.grid, 0, cfg.occupied_threshold, cfg.min_cells)
+        boxes = map_boxes(self.belief, self.grid, cfg)
         swept = push.predicted_swept(push_cfg, task.shelf)
         return bool(rollout_falls(boxes, swept, task, push_cfg, cfg).any())
 

@@ -5,6 +5,7 @@ import math
 
 import pytest
 import torch
+from truth import exact_belief
 
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.rollout import (
@@ -14,10 +15,8 @@ from mem_maniskill.envs.rollout import (
     rollout_falls,
     rollout_motions,
     rollout_post_push_belief,
-    tool_path,
 )
-from mem_maniskill.geometry.push import PushConfig, swept_volume
-from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.geometry.push import PushConfig, swept_volume, tool_corners
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import BOX, Primitives, ground_truth
 from mem_maniskill.mapping.topdown import instance_boxes
@@ -44,16 +43,6 @@ def _boxes(centres: list[tuple[float, float, float]], size=(0.06, 0.04, 0.08)) -
     )
 
 
-def _exact(prims: Primitives) -> Belief:
-    """A confident belief of the objects' occupancy and top-down labels."""
-    gt = ground_truth(prims, GRID)
-    b = Belief.prior(GRID, 15)
-    b.alpha[0] = torch.where(gt.occupancy, 40.0, 1.0)
-    b.beta[0] = torch.where(gt.occupancy, 1.0, 40.0)
-    b.lam[0].scatter_(0, gt.semantics[None], 80.0)
-    return b
-
-
 def _centre_shift(boxes: Primitives, motions: torch.Tensor) -> torch.Tensor:
     """[N, 3] how far each box's centre moves under its motion."""
     m = motions[boxes.instance].double()
@@ -63,7 +52,7 @@ def _centre_shift(boxes: Primitives, motions: torch.Tensor) -> torch.Tensor:
 
 def test_the_maps_objects_become_boxes_of_their_place_size_and_label():
     truth = _boxes([(-0.1, 0.85, 0.0), (0.15, 0.9, math.radians(30))])
-    boxes = instance_boxes(_exact(truth), GRID)
+    boxes = instance_boxes(exact_belief(truth, GRID), GRID)
     assert boxes.label.tolist() == [3, 5] and boxes.instance.tolist() == [1, 2]
     assert torch.allclose(boxes.pose[:, :2, 3], truth.pose[:, :2, 3], atol=0.006)
     # The first spans its columns: 6 x 4 cm (+ a cell), 8 cm tall.
@@ -78,7 +67,7 @@ def test_a_push_moves_the_pushed_object_along_the_stroke_and_leaves_the_rest():
     """A squat box (it slides rather than tips) in front of the stroke, another out of reach."""
     boxes = _boxes([(0.0, 0.85, 0.0), (0.25, 0.98, 0.0)], size=(0.06, 0.06, 0.05))
     swept = swept_volume((0.0, 0.80), (0.0, 0.90), math.pi / 2, 0, PUSH, TASK.shelf)
-    path = tool_path(swept, PUSH, TASK)
+    path = tool_corners(swept.start, swept.end, swept.heading, PUSH, TASK.shelf)
     assert path[0, 1] < TASK.shelf.front_y and path[-1, 1] < TASK.shelf.front_y  # in and out
     motions = rollout_motions(boxes, swept, TASK, PUSH)
     shift = _centre_shift(boxes, motions)
@@ -90,7 +79,7 @@ def test_a_push_moves_the_pushed_object_along_the_stroke_and_leaves_the_rest():
     assert float(outcome.spread[0]) < PushRollout().agree  # the members agree on it
     assert not rollout_falls(boxes, swept, TASK, PUSH).any()
 
-    before = _exact(boxes)
+    before = exact_belief(boxes, GRID)
     after = rollout_post_push_belief(before, GRID, swept, TASK, PUSH)
     labels = after.semantic_map()[0]
     i = int((0.0 - GRID.origin[0]) / GRID.voxel_size)

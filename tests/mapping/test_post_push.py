@@ -5,8 +5,8 @@ import math
 
 import pytest
 import torch
+from truth import exact_belief
 
-from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence
 from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import BOX, Primitives, ground_truth
@@ -46,23 +46,13 @@ def _boxes(poses: list[torch.Tensor]) -> Primitives:
     )
 
 
-def _exact(prims: Primitives) -> Belief:
-    """A confident belief of the objects' true occupancy and top-down labels."""
-    gt = ground_truth(prims, GRID)
-    b = Belief.prior(GRID, 15)
-    b.alpha[0] = torch.where(gt.occupancy, 40.0, 1.0)
-    b.beta[0] = torch.where(gt.occupancy, 1.0, 40.0)
-    b.lam[0].scatter_(0, gt.semantics[None], 80.0)
-    return b
-
-
 def test_true_motions_carry_the_moved_object_and_keep_the_other_exactly():
     before = _boxes([_pose(0.0, 0.8), _pose(0.2, 0.8)])
     after = _boxes([_pose(0.0, 0.9, math.pi / 2), _pose(0.2, 0.8)])  # A: +10 cm and turned
     motions = object_motions(before, after)
     assert torch.allclose(motions[2], torch.eye(4), atol=1e-6)
     assert moved_instances(before, motions, GRID.voxel_size / 2) == [1]
-    pre = _exact(before)
+    pre = exact_belief(before, GRID)
     out = true_motion_belief(pre, GRID, before, motions)
     truth = ground_truth(after, GRID)
     assert torch.equal(out.occupancy_map()[0], truth.occupancy)  # exactly where it is now
@@ -73,12 +63,12 @@ def test_true_motions_carry_the_moved_object_and_keep_the_other_exactly():
     # A's old cells that it no longer covers are the free template: free background.
     left = ground_truth(_boxes([_pose(0.0, 0.8)]), GRID).occupancy & ~truth.occupancy
     assert left.any() and not out.occupancy_map()[0][left].any()
-    assert torch.equal(pre.alpha, _exact(before).alpha)  # the input is not modified
+    assert torch.equal(pre.alpha, exact_belief(before, GRID).alpha)  # the input is not modified
 
 
 def test_nothing_moved_is_the_belief_itself_and_mismatched_parts_are_an_error():
     before = _boxes([_pose(0.0, 0.8)])
-    pre = _exact(before)
+    pre = exact_belief(before, GRID)
     out = true_motion_belief(pre, GRID, before, object_motions(before, before))
     assert torch.equal(out.alpha, pre.alpha) and torch.equal(out.lam, pre.lam)
     with pytest.raises(ValueError, match="same order"):
@@ -90,7 +80,7 @@ def _push() -> SweptVolume:
 
 
 def test_gated_belief_keeps_the_pre_push_belief_outside_the_affected_region():
-    pre = _exact(_boxes([_pose(0.03, 0.775), _pose(0.25, 0.8)]))
+    pre = exact_belief(_boxes([_pose(0.03, 0.775), _pose(0.25, 0.8)]), GRID)
     rigid = rigid_push(pre, _push(), GRID)
     cells = swept_cells(_push(), GRID)[None]
     region = affected_columns(pre, rigid, cells, margin=2)
@@ -115,7 +105,7 @@ def test_gated_belief_keeps_the_pre_push_belief_outside_the_affected_region():
 
 
 def test_softening_lowers_the_evidence_where_the_outcome_is_uncertain_not_the_labels():
-    pre = _exact(_boxes([_pose(0.03, 0.775)]))
+    pre = exact_belief(_boxes([_pose(0.03, 0.775)]), GRID)
     rigid = rigid_push(pre, _push(), GRID)
     region = affected_columns(pre, rigid, swept_cells(_push(), GRID)[None], 2)
     half = torch.full((1, *GRID.shape[:2]), 0.5)
@@ -152,7 +142,7 @@ def _frame(prims: Primitives, seen: torch.Tensor) -> Evidence:
 def test_tracking_moves_a_pushed_object_to_where_the_frame_sees_it():
     before = _boxes([_pose(0.0, 0.8), _pose(0.2, 0.8)])
     after = _boxes([_pose(0.0, 0.86), _pose(0.2, 0.8)])  # A pushed 6 cm along +y
-    pre = _exact(before)
+    pre = exact_belief(before, GRID)
     near = torch.zeros(GRID.shape[:2], dtype=torch.bool)
     near[30:50, 0:30] = True  # A's columns and around: what the post-push belief forgot
     base = pre.with_columns_forgotten(near[None])
