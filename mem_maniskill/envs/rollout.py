@@ -13,7 +13,8 @@ an object every member puts in the same place is carried there
 (`mapping.post_push.true_motion_belief`, the transfer the privileged oracle uses, here with
 the map's objects and the rollout's motions), the columns of one the members disagree about
 go back to the prior, the rest of the map stays as it was (`rollout_post_push_belief`).
-`rollout_falls` says whether the nominal rollout makes an object fall or tip.
+`rollout_falls` says whether a push makes an object fall, tip or come to the front edge in
+the rollouts the veto checks.
 """
 
 from __future__ import annotations
@@ -82,6 +83,13 @@ class PushRollout:
     kept (the labels stay; the views after the push decide)."""
     seed: int = 0
     """Seed of the members' jitter."""
+    veto_margin: float = 0.0
+    """The veto (`rollout_falls`) also counts an object that moves and ends with its centre
+    within this of the board's open front edge as falling (m): the map draws front objects
+    a little deeper than they stand, so a push that brings one to the lip in the rollout
+    brings it over the lip in the scene."""
+    veto_members: int = 1
+    """Rollouts the veto checks: the nominal one, or it and the first jittered members."""
 
     def validate(self, prefix: str = "post_push_rollout.") -> None:
         if self.sim_freq < 10:
@@ -111,6 +119,12 @@ class PushRollout:
             )
         if self.min_cells < 1:
             raise ValueError(f"{prefix}min_cells={self.min_cells}: must be >= 1")
+        if not 0.0 <= self.veto_margin < 0.1:
+            raise ValueError(f"{prefix}veto_margin={self.veto_margin}: allowed [0, 0.1) m")
+        if not 1 <= self.veto_members <= self.members:
+            raise ValueError(
+                f"{prefix}veto_members={self.veto_members}: allowed 1..members ({self.members})"
+            )
 
 
 def map_boxes(belief: Belief, grid: GridSpec, cfg: PushRollout = PushRollout()) -> Primitives:
@@ -314,14 +328,32 @@ def rollout_falls(
     push: PushConfig,
     cfg: PushRollout = PushRollout(),
 ) -> torch.Tensor:
-    """[N] bool: the boxes the nominal rollout makes fall or tip: the centre leaves the
-    board (`ShelfGeometry.off_board`) or drops `physics.fall_depth` below where it stood, or
-    the up axis tilts past `physics.tip_deg` (`ObjectPhysics.tipped`)."""
-    motions = rollout_motions(boxes, swept, task, push, cfg)
+    """[N] bool: the boxes that fall or tip in any of the first `cfg.veto_members` rollouts
+    (the nominal one, then the ensemble's jittered members): the centre leaves the board
+    (`ShelfGeometry.off_board`) or drops `physics.fall_depth` below where it stood, the up
+    axis tilts past `physics.tip_deg` (`ObjectPhysics.tipped`), or a box that moves ends
+    within `cfg.veto_margin` of the front edge."""
+    rng = np.random.RandomState(cfg.seed)
+    falls = torch.zeros(len(boxes), dtype=torch.bool)
+    for k in range(cfg.veto_members):
+        member = boxes if k == 0 else _jittered(boxes, rng, cfg)
+        motions = rollout_motions(member, swept, task, push, cfg)
+        falls |= _falls(boxes, motions, task, cfg)
+    return falls
+
+
+def _falls(
+    boxes: Primitives, motions: torch.Tensor, task: ShelfTaskConfig, cfg: PushRollout
+) -> torch.Tensor:
+    """[N] bool: the boxes `motions` make fall, tip or bring to the front edge."""
+    start = boxes.pose[:, :3, 3]
     centre = _centres_after(boxes, motions)
-    dropped = centre[:, 2] < boxes.pose[:, 2, 3] - task.physics.fall_depth
+    dropped = centre[:, 2] < start[:, 2] - task.physics.fall_depth
     up = motions[boxes.instance][:, 2, 2]
-    return task.shelf.off_board(centre[:, 0], centre[:, 1]) | dropped | task.physics.tipped(up)
+    moved = (centre - start).norm(dim=-1) > cfg.min_shift
+    at_lip = moved & (centre[:, 1] < task.shelf.front_y + cfg.veto_margin)
+    off = task.shelf.off_board(centre[:, 0], centre[:, 1])
+    return off | dropped | task.physics.tipped(up) | at_lip
 
 
 def rollout_post_push_belief(

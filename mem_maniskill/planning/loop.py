@@ -162,10 +162,13 @@ class EpisodeConfig:
     """The rollout of a push on the map's objects (`post_push_belief="rollout"`,
     `rollout_veto`)."""
     rollout_veto: bool = True
-    """Before a chosen push is executed, roll it out on the map's objects (`envs.rollout`,
-    the nominal rollout); if an object falls or tips there, the step takes its view instead
-    (`push_vetoed` in the step's record). False: every chosen push is executed (the
-    paper's)."""
+    """Before a chosen push is executed, roll it out on the map's objects
+    (`envs.rollout.rollout_falls`); if an object falls, tips or comes to the front edge there,
+    the push is not made (`push_vetoed` in the step's record counts the pushes vetoed).
+    False: every chosen push is executed (the paper's)."""
+    veto_next: bool = False
+    """With `rollout_veto`: a vetoed push passes the turn to the next-best candidate that
+    still reaches the selector's bar (and is checked the same way); False: to the view."""
     post_push_look: bool = True
     """After an executed push, fuse the wrist camera's frame where the arm leaves the shelf
     (in front of it at the tool's height, looking in along the push's entry axis), as part
@@ -445,18 +448,27 @@ class _Episode:
                 d.vig_best = self.selector.best_view_gain(self.belief, proposed)
                 if self.cfg.selector.rule == "two-step":
                     d.vig_two_views = self.selector.two_view_gain(self.belief)
-                d.chosen = self.selector.choose(d.vig_best, d.options, d.vig_two_views)
-                if d.chosen is not None and view is not None and self.cfg.rollout_veto:
-                    d.vetoed = self.rollout_fails(d.chosen.push)
-                    d.chosen = None if d.vetoed else d.chosen
+                ranked = self.selector.above_bar(d.vig_best, d.options, d.vig_two_views)
+                d.chosen = ranked[0] if ranked else None
+                if ranked and view is not None and self.cfg.rollout_veto:
+                    d.chosen, d.vetoed = self.first_safe(ranked)
             if view is None and d.options:
                 d.chosen = self.selector.best(d.options)
             d.t_push = time.perf_counter() - t1
         return d
 
+    def first_safe(self, ranked: list[PushOption]) -> tuple[PushOption | None, int]:
+        """The first of the pushes above the bar (best first) whose rollout passes, and how
+        many were vetoed before it; with `veto_next` off only the best one is tried."""
+        tried = ranked if self.cfg.veto_next else ranked[:1]
+        for k, option in enumerate(tried):
+            if not self.rollout_fails(option.push):
+                return option, k
+        return None, len(tried)
+
     def rollout_fails(self, push: Push) -> bool:
-        """Whether the push, rolled out on the map's objects (`envs.rollout`, the nominal
-        rollout), makes one of them fall or tip."""
+        """Whether the push, rolled out on the map's objects (`envs.rollout.rollout_falls`),
+        makes one of them fall, tip or come to the front edge."""
         task, push_cfg, cfg = self.u.task_config, self.u.push_config, self.cfg.post_push_rollout
         boxes = map_boxes(self.belief, self.grid, cfg)
         swept = push.predicted_swept(push_cfg, task.shelf)
@@ -569,7 +581,7 @@ class _Decision:
     chosen: PushOption | None = None
     vig_best: float | None = None
     vig_two_views: float | None = None
-    vetoed: bool | None = None
+    vetoed: int | None = None
     t_push: float | None = None
 
 

@@ -72,10 +72,10 @@ class StepRecord:
     fall_risk: list[float] | None = None
     """The push candidates' estimated fall risks (`SelectorConfig.fall_risk_weight` > 0);
     None when not weighed."""
-    push_vetoed: bool | None = None
-    """True: the selector chose a push, its rollout on the map made an object fall or tip
-    (`EpisodeConfig.rollout_veto`) and the step took the view instead; None when not
-    checked."""
+    push_vetoed: int | None = None
+    """How many of the pushes the selector would make were not, because their rollout on the
+    map made an object fall, tip or come to the front edge (`EpisodeConfig.rollout_veto`);
+    the step made the next one (`veto_next`) or its view; None when not checked."""
 
     def __post_init__(self) -> None:
         if self.kind not in ("view", "push"):

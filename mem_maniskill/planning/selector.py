@@ -279,16 +279,24 @@ class ActionSelector:
         """The push to execute, or None for the view: the best-scored push unless what it
         must reach (`rule`) exceeds its score: Delta_view x VIG_nbv ("paper"), or the
         view-then-view gain `two_views` (`two_view_gain`, "two-step")."""
+        ranked = self.above_bar(vig_nbv, options, two_views)
+        return ranked[0] if ranked else None
+
+    def above_bar(
+        self, vig_nbv: float, options: list[PushOption], two_views: float | None = None
+    ) -> list[PushOption]:
+        """The push candidates whose score reaches what `rule` asks (see `choose`), best
+        first."""
         if not options:
-            return None
+            return []
         if self.cfg.rule == "two-step":
             if two_views is None:
                 raise ValueError("rule='two-step': choose needs the view-then-view gain")
             bar = two_views
         else:
             bar = vig_nbv * self.cfg.delta_view
-        best = self.best(options)
-        return None if bar > best.score else best
+        ranked = sorted(options, key=lambda o: o.score, reverse=True)
+        return [o for o in ranked if o.score >= bar]
 
 
 @dataclass

@@ -96,6 +96,22 @@ def test_a_tall_narrow_object_pushed_low_tips_over_in_the_rollout():
     assert rollout_falls(boxes, swept, TASK, PUSH).tolist() == [True]
 
 
+def test_the_veto_counts_an_object_brought_to_the_front_edge_as_falling():
+    """A squat box in the front row and one further in, both pushed sideways: the one that
+    moves along the lip falls for the veto with a margin, the other one does not."""
+    swept = swept_volume((0.12, 0.735), (0.02, 0.735), math.pi / 2, 0, PUSH, TASK.shelf)
+    front, inside = (_boxes([(0.0, y, 0.0)], size=(0.06, 0.05, 0.05)) for y in (0.735, 0.85))
+    assert float(_centre_shift(front, rollout_motions(front, swept, TASK, PUSH))[0].norm()) > 0.02
+    margin = PushRollout(veto_margin=0.04)
+    assert rollout_falls(front, swept, TASK, PUSH, margin).tolist() == [True]
+    assert rollout_falls(front, swept, TASK, PUSH).tolist() == [False]
+    deeper = swept_volume((0.12, 0.85), (0.02, 0.85), math.pi / 2, 0, PUSH, TASK.shelf)
+    assert rollout_falls(inside, deeper, TASK, PUSH, margin).tolist() == [False]
+    # Checking more members can only add to the nominal rollout's verdict.
+    more = PushRollout(veto_margin=0.04, veto_members=4)
+    assert rollout_falls(front, swept, TASK, PUSH, more).tolist() == [True]
+
+
 def test_only_objects_that_move_and_on_whose_place_the_members_agree_are_carried():
     boxes = _boxes([(-0.2, 0.8, 0.0), (0.0, 0.8, 0.0), (0.2, 0.8, 0.0)])
     motions = torch.eye(4).repeat(4, 1, 1)
@@ -132,6 +148,8 @@ def test_boxes_drawn_overlapping_part_without_counting_as_pushed():
         ("sim_freq", 5),
         ("members", 0),
         ("agree", 0.0),
+        ("veto_margin", -0.01),
+        ("veto_members", 5),
     ],
 )
 def test_bad_settings_name_the_field(field, value):

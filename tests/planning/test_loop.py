@@ -192,8 +192,8 @@ def test_the_rollout_moves_the_maps_objects_by_the_executed_push(shelf_env, monk
 
 def test_a_push_whose_rollout_knocks_an_object_over_is_vetoed(shelf_env, monkeypatch):
     """`rollout_veto`: the chosen push is rolled out on the map first; where an object falls
-    there, the step takes its view (recorded as vetoed), else the push goes ahead as without
-    the check."""
+    there, the step takes its view (recorded as one push vetoed), or with `veto_next` the
+    next-best push above the bar; else the push goes ahead as without the check."""
     cfg = replace(_fast(delta_view=1e-6, push_candidates=2), rollout_veto=True)
     plain = scored_episode(
         SEED, "pomdp-cnabu-informed", 3, replace(cfg, rollout_veto=False), shelf_env
@@ -203,16 +203,25 @@ def test_a_push_whose_rollout_knocks_an_object_over_is_vetoed(shelf_env, monkeyp
 
     def falls(boxes, swept, task, push, rollout, verdict):
         checked.append(swept)
-        return torch.full((len(boxes),), verdict)
+        return torch.full((len(boxes),), verdict(len(checked)))
 
-    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=False))
+    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=lambda n: False))
     ok = scored_episode(SEED, "pomdp-cnabu-informed", 3, cfg, shelf_env)
-    assert ok.steps[k].push == plain.steps[k].push and ok.steps[k].push_vetoed is False
+    assert ok.steps[k].push == plain.steps[k].push and ok.steps[k].push_vetoed == 0
     assert len(checked) >= 1
-    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=True))
+    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=lambda n: True))
     vetoed = scored_episode(SEED, "pomdp-cnabu-informed", 3, cfg, shelf_env)
-    assert vetoed.steps[k].kind == "view" and vetoed.steps[k].push_vetoed is True
+    assert vetoed.steps[k].kind == "view" and vetoed.steps[k].push_vetoed == 1
     assert plain.steps[k].push_vetoed is None
+
+    # veto_next: the best push of step k is vetoed, the next one above the bar is made.
+    checked.clear()
+    nxt = replace(cfg, veto_next=True)
+    monkeypatch.setattr(loop, "rollout_falls", lambda *a: falls(*a, verdict=lambda n: n == 1))
+    second = scored_episode(SEED, "pomdp-cnabu-informed", 3, nxt, shelf_env)
+    step = second.steps[k]
+    assert step.kind == "push" and step.push_vetoed == 1 and step.push != plain.steps[k].push
+    assert len(checked) == 2
 
 
 def test_a_look_on_the_way_out_updates_the_map_after_the_push(shelf_env):
