@@ -23,6 +23,7 @@ from mem_maniskill.eval.report import ReportConfig
 from mem_maniskill.eval.reveal_eval import EvalRevealConfig
 from mem_maniskill.eval.run import RunConfig
 from mem_maniskill.eval.sequences import RecordSequencesConfig
+from mem_maniskill.eval.veto_eval import EvalVetoConfig
 from mem_maniskill.parallel import end_workers_on_sigterm
 from mem_maniskill.rl.train import TrainNBVConfig
 
@@ -270,6 +271,24 @@ def eval_reveal(cfg: EvalRevealConfig) -> None:
     print(json.dumps({k: v for k, v in result.items() if k != "scenes"}))
 
 
+def eval_veto(cfg: EvalVetoConfig) -> None:
+    from mem_maniskill.eval.veto_eval import eval_veto as run
+
+    result = run(cfg)
+    n = sum(len(p) for p in result["scenes"].values())
+    print(f"{n} pushes of {len(result['scenes'])} scenes")
+    print("| rule | falls vetoed (recall) | other pushes vetoed (false vetoes) |")
+    print("|---|---|---|")
+    for rule, row in result["rules"].items():
+        a = row["all"]
+        recall = "-" if a["recall"] is None else f"{a['recall']:.2f}"
+        false = "-" if a["false_veto"] is None else f"{a['false_veto']:.3f}"
+        print(
+            f"| {rule} | {a['vetoed_falls']}/{a['falls']} ({recall}) | "
+            f"{a['vetoed_others']}/{a['others']} ({false}) |"
+        )
+
+
 DESCRIPTION = (
     "mem: manipulation-enhanced semantic mapping of cluttered shelves, one subcommand per job. "
     "Add --debug anywhere to see an error's traceback."
@@ -286,6 +305,7 @@ COMMANDS = {
     "eval-belief": (EvalBeliefConfig, eval_belief),
     "eval-push-model": (EvalPushConfig, eval_push_model),
     "eval-reveal": (EvalRevealConfig, eval_reveal),
+    "eval-veto": (EvalVetoConfig, eval_veto),
     "run": (RunConfig, run),
     "eval-planning": (EvalPlanningConfig, eval_planning),
     "report": (ReportConfig, report),

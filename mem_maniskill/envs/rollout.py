@@ -310,12 +310,10 @@ def rollout_ensemble(
 ) -> RolloutOutcome:
     """The nominal rollout and `cfg.members` - 1 more with the boxes jittered (`_jittered`,
     a fixed random stream: the same map and push give the same outcome)."""
-    motions = rollout_motions(boxes, swept, task, push, cfg)
+    motions, *members = member_motions(boxes, swept, task, push, cfg, cfg.members)
     nominal = _centres_after(boxes, motions)
     spread = torch.zeros(len(boxes))
-    rng = np.random.RandomState(cfg.seed)
-    for _ in range(cfg.members - 1):
-        member = rollout_motions(_jittered(boxes, rng, cfg), swept, task, push, cfg)
+    for member in members:
         spread = torch.maximum(spread, (_centres_after(boxes, member) - nominal).norm(dim=-1))
     shift = (nominal - boxes.pose[:, :3, 3]).norm(dim=-1)
     return RolloutOutcome(boxes, motions, shift, spread)
@@ -328,24 +326,36 @@ def rollout_falls(
     push: PushConfig,
     cfg: PushRollout = PushRollout(),
 ) -> torch.Tensor:
-    """[N] bool: the boxes that fall or tip in any of the first `cfg.veto_members` rollouts
-    (the nominal one, then the ensemble's jittered members): the centre leaves the board
-    (`ShelfGeometry.off_board`) or drops `physics.fall_depth` below where it stood, the up
-    axis tilts past `physics.tip_deg` (`ObjectPhysics.tipped`), or a box that moves ends
-    within `cfg.veto_margin` of the front edge."""
-    rng = np.random.RandomState(cfg.seed)
+    """[N] bool: the boxes that fall in any of the first `cfg.veto_members` rollouts (the
+    nominal one, then the ensemble's jittered members; `falls_under`)."""
     falls = torch.zeros(len(boxes), dtype=torch.bool)
-    for k in range(cfg.veto_members):
-        member = boxes if k == 0 else _jittered(boxes, rng, cfg)
-        motions = rollout_motions(member, swept, task, push, cfg)
-        falls |= _falls(boxes, motions, task, cfg)
+    for motions in member_motions(boxes, swept, task, push, cfg, cfg.veto_members):
+        falls |= falls_under(boxes, motions, task, cfg)
     return falls
 
 
-def _falls(
+def member_motions(
+    boxes: Primitives,
+    swept: SweptVolume,
+    task: ShelfTaskConfig,
+    push: PushConfig,
+    cfg: PushRollout,
+    count: int,
+) -> list[torch.Tensor]:
+    """The motions ([N + 1, 4, 4] each) of the nominal rollout and the first `count` - 1
+    jittered members, in the ensemble's order (`rollout_ensemble`)."""
+    rng = np.random.RandomState(cfg.seed)
+    members = [boxes] + [_jittered(boxes, rng, cfg) for _ in range(count - 1)]
+    return [rollout_motions(m, swept, task, push, cfg) for m in members]
+
+
+def falls_under(
     boxes: Primitives, motions: torch.Tensor, task: ShelfTaskConfig, cfg: PushRollout
 ) -> torch.Tensor:
-    """[N] bool: the boxes `motions` make fall, tip or bring to the front edge."""
+    """[N] bool: the boxes one rollout's `motions` make fall for the veto: the centre leaves
+    the board (`ShelfGeometry.off_board`) or drops `physics.fall_depth` below where it stood,
+    the up axis tilts past `physics.tip_deg` (`ObjectPhysics.tipped`), or a box that moves
+    (by more than `cfg.min_shift`) ends within `cfg.veto_margin` of the front edge."""
     start = boxes.pose[:, :3, 3]
     centre = _centres_after(boxes, motions)
     dropped = centre[:, 2] < start[:, 2] - task.physics.fall_depth

@@ -9,6 +9,7 @@ suite with one set of settings, and each episode to the config it was run with.
 
 from __future__ import annotations
 
+import copy
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from functools import cache
@@ -251,12 +252,30 @@ def _settings(suite_json: dict, methods: tuple[str, ...]) -> dict:
     return {**_with_defaults({k: suite_json.get(k) for k in SETTINGS}), "weights": weights}
 
 
+ADDED_FIELDS: dict[str, object] = {
+    "rollout_veto": False,
+    "veto_next": False,
+    "post_push_rollout.veto_margin": 0.0,
+}
+"""Episode config fields (dotted) added with a default that is not what episodes recorded
+before them did, and the value those episodes ran with."""
+
+
 def _with_defaults(config: dict) -> dict:
     """`config` with its "episode" config read back: a field added after it was recorded
-    reads with its default (and is then the same setting as that default now)."""
+    reads with what the episode ran with (`ADDED_FIELDS`), or else with its default (and is
+    then the same setting as that default now)."""
     if not isinstance(config.get("episode"), dict):
         return config
-    episode = config_from_dict(EpisodeConfig, config["episode"], "episode.")
+    recorded = copy.deepcopy(config["episode"])
+    for dotted, value in ADDED_FIELDS.items():
+        *parents, name = dotted.split(".")
+        node = recorded
+        for key in parents:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(name, value)
+    episode = config_from_dict(EpisodeConfig, recorded, "episode.")
     return {**config, "episode": config_json(episode)}
 
 

@@ -340,7 +340,7 @@ def _round(v: torch.Tensor | list | tuple, n: int = 4) -> list[float]:
     return [round(float(x), n) for x in v]
 
 
-class _Episode:
+class Episode:
     """State of one episode: models, proposer, sampler, selector, belief; executes actions."""
 
     def __init__(self, env, method: Method, cfg: EpisodeConfig, seed: int):
@@ -628,7 +628,7 @@ def run_episode(
     """
     m, cfg, rng_seed = check_episode(seed, method, budget, config, trial)
     env.reset(seed=seed)
-    ep = _Episode(env, m, cfg, rng_seed)
+    ep = Episode(env, m, cfg, rng_seed)
     if scorer is not None:
         scorer.scene_changed(ep.grid)
     log = EpisodeLog(seed, m.name, trial)
@@ -642,7 +642,7 @@ def run_episode(
 
 
 def _step(
-    ep: _Episode,
+    ep: Episode,
     k: int,
     budget: int,
     log: EpisodeLog,

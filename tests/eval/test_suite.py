@@ -213,6 +213,15 @@ def test_a_folder_keeps_one_suite_s_settings(tmp_path):
     check_folder(tmp_path, replace(first, methods=("random-view",)))
     with pytest.raises(ValueError, match="weights.rl-cnabu-view.policy: '0123456789abcdef'"):
         check_folder(tmp_path, first)
+    # A field whose default is not what the episodes recorded before it did reads with what
+    # they did: a folder run before the rollout veto existed ran without it.
+    _suite_json(tmp_path, first)
+    recorded = json.loads((tmp_path / "suite.json").read_text())
+    del recorded["episode"]["rollout_veto"]
+    (tmp_path / "suite.json").write_text(json.dumps(recorded))
+    with pytest.raises(ValueError, match="episode.rollout_veto: False recorded, True now"):
+        check_folder(tmp_path, first)
+    check_folder(tmp_path, replace(first, episode=replace(first.episode, rollout_veto=False)))
 
 
 def test_a_changed_budget_on_new_seeds_is_refused_before_anything_runs(tmp_path):
