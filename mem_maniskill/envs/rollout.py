@@ -83,13 +83,15 @@ class PushRollout:
     kept (the labels stay; the views after the push decide)."""
     seed: int = 0
     """Seed of the members' jitter."""
-    veto_margin: float = 0.0
+    veto_margin: float = 0.02
     """The veto (`rollout_falls`) also counts an object that moves and ends with its centre
     within this of the board's open front edge as falling (m): the map draws front objects
     a little deeper than they stand, so a push that brings one to the lip in the rollout
-    brings it over the lip in the scene."""
-    veto_members: int = 1
-    """Rollouts the veto checks: the nominal one, or it and the first jittered members."""
+    may bring it over the lip in the scene."""
+    veto_members: int = 4
+    """Rollouts the veto checks: the nominal one, then the ensemble's jittered members.
+    `veto_margin` and `veto_members` were chosen on executed pushes of validation scenes
+    (`mem eval-veto`)."""
 
     def validate(self, prefix: str = "post_push_rollout.") -> None:
         if self.sim_freq < 10:

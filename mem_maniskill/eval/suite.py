@@ -256,6 +256,7 @@ ADDED_FIELDS: dict[str, object] = {
     "rollout_veto": False,
     "veto_next": False,
     "post_push_rollout.veto_margin": 0.0,
+    "post_push_rollout.veto_members": 1,
 }
 """Episode config fields (dotted) added with a default that is not what episodes recorded
 before them did, and the value those episodes ran with."""

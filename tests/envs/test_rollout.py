@@ -102,9 +102,9 @@ def test_the_veto_counts_an_object_brought_to_the_front_edge_as_falling():
     swept = swept_volume((0.12, 0.735), (0.02, 0.735), math.pi / 2, 0, PUSH, TASK.shelf)
     front, inside = (_boxes([(0.0, y, 0.0)], size=(0.06, 0.05, 0.05)) for y in (0.735, 0.85))
     assert float(_centre_shift(front, rollout_motions(front, swept, TASK, PUSH))[0].norm()) > 0.02
-    margin = PushRollout(veto_margin=0.04)
+    margin, none = PushRollout(veto_margin=0.04), PushRollout(veto_margin=0.0)
     assert rollout_falls(front, swept, TASK, PUSH, margin).tolist() == [True]
-    assert rollout_falls(front, swept, TASK, PUSH).tolist() == [False]
+    assert rollout_falls(front, swept, TASK, PUSH, none).tolist() == [False]
     deeper = swept_volume((0.12, 0.85), (0.02, 0.85), math.pi / 2, 0, PUSH, TASK.shelf)
     assert rollout_falls(inside, deeper, TASK, PUSH, margin).tolist() == [False]
     # Checking more members can only add to the nominal rollout's verdict.
