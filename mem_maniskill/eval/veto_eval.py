@@ -32,8 +32,8 @@ class EvalVetoConfig:
     """`mem eval-veto`: recall and false vetoes of the rollout veto's rules on executed
     pushes of validation scenes."""
 
-    seeds: str = "100000-100014"
-    """Scenes, 'A-B' inclusive or 'A,B,C' (default: the first 15 val scenes)."""
+    seeds: str = "100000-100009"
+    """Scenes, 'A-B' inclusive or 'A,B,C' (default: the first 10 val scenes)."""
     views: int = 12
     """Views of the episode per scene (POMDP-CNABU-View's choices)."""
     every: int = 3
