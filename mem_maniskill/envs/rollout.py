@@ -329,10 +329,19 @@ def rollout_falls(
     cfg: PushRollout = PushRollout(),
 ) -> torch.Tensor:
     """[N] bool: the boxes that fall in any of the first `cfg.veto_members` rollouts (the
-    nominal one, then the ensemble's jittered members; `falls_under`)."""
+    nominal one, then the ensemble's jittered members; `vetoed_by`)."""
+    motions = member_motions(boxes, swept, task, push, cfg, cfg.veto_members)
+    return vetoed_by(boxes, motions, task, cfg)
+
+
+def vetoed_by(
+    boxes: Primitives, motions: list[torch.Tensor], task: ShelfTaskConfig, cfg: PushRollout
+) -> torch.Tensor:
+    """[N] bool: the boxes that fall (`_falls_under`) in any of the first `cfg.veto_members`
+    of the rollouts `motions` (`member_motions`): the veto's rule on rollouts already run."""
     falls = torch.zeros(len(boxes), dtype=torch.bool)
-    for motions in member_motions(boxes, swept, task, push, cfg, cfg.veto_members):
-        falls |= falls_under(boxes, motions, task, cfg)
+    for m in motions[: cfg.veto_members]:
+        falls |= _falls_under(boxes, m, task, cfg)
     return falls
 
 
@@ -351,7 +360,7 @@ def member_motions(
     return [rollout_motions(m, swept, task, push, cfg) for m in members]
 
 
-def falls_under(
+def _falls_under(
     boxes: Primitives, motions: torch.Tensor, task: ShelfTaskConfig, cfg: PushRollout
 ) -> torch.Tensor:
     """[N] bool: the boxes one rollout's `motions` make fall for the veto: the centre leaves

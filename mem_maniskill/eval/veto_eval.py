@@ -18,9 +18,10 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from mem_maniskill.envs.rollout import falls_under, map_boxes, member_motions
+from mem_maniskill.envs.rollout import map_boxes, member_motions, vetoed_by
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.fileio import config_json, output_lock, read_json, write_json_atomic
+from mem_maniskill.mapping.ground_truth import Primitives
 from mem_maniskill.planning.loop import Episode, EpisodeConfig, episode_seed, get_method
 from mem_maniskill.planning.pushes import Push, RandomPushSampler
 
@@ -129,10 +130,11 @@ def _scene(env, seed: int, cfg: EvalVetoConfig) -> list[dict]:
         if k % cfg.every:
             continue
         state = u.get_state_dict()
+        boxes = map_boxes(ep.belief, ep.grid, cfg.episode.post_push_rollout)
         for name, sampler in samplers.items():
             ep.sampler = sampler
             for push in ep.sample_pushes():
-                verdicts = _verdicts(ep, push, cfg)
+                verdicts = _verdicts(ep, boxes, push, cfg)
                 res = u.execute_push(push.start, push.direction, push.length)[0]
                 fell = bool(res.fell or res.tipped) if res.executed else None
                 restore_scene(env, seed, state)
@@ -150,19 +152,19 @@ def _push_json(push: Push) -> dict:
     }
 
 
-def _verdicts(ep: Episode, push: Push, cfg: EvalVetoConfig) -> dict[str, bool]:
-    """Every rule's verdict on `push` (True: vetoed), from one set of rollouts."""
+def _verdicts(ep: Episode, boxes: Primitives, push: Push, cfg: EvalVetoConfig) -> dict[str, bool]:
+    """Every rule's verdict on `push` (True: vetoed) on the map's `boxes`, from one set of
+    rollouts (the loop's rule, `vetoed_by`)."""
     task, push_cfg = ep.u.task_config, ep.u.push_config
     rollout = cfg.episode.post_push_rollout
-    boxes = map_boxes(ep.belief, ep.grid, rollout)
     swept = push.predicted_swept(push_cfg, task.shelf)
     motions = member_motions(boxes, swept, task, push_cfg, rollout, max(cfg.members))
-    falls = {
-        margin: [bool(falls_under(boxes, m, task, replace(rollout, veto_margin=margin)).any())
-                 for m in motions]
-        for margin in cfg.margins
-    }  # fmt: skip
-    return {_rule(k, m): any(falls[m][:k]) for k in cfg.members for m in cfg.margins}
+
+    def vetoed(members: int, margin: float) -> bool:
+        rule = replace(rollout, veto_members=members, veto_margin=margin)
+        return bool(vetoed_by(boxes, motions, task, rule).any())
+
+    return {_rule(k, m): vetoed(k, m) for k in cfg.members for m in cfg.margins}
 
 
 def veto_scores(scenes: dict[str, list[dict]]) -> dict[str, dict]:
