@@ -208,6 +208,7 @@ def eval_belief(cfg: EvalBeliefConfig) -> None:
 
 
 def eval_push_model(cfg: EvalPushConfig) -> None:
+    from mem_maniskill.eval.push_eval import PRIVILEGED_ROWS
     from mem_maniskill.eval.push_eval import eval_push_model as run
 
     result = run(cfg)
@@ -218,10 +219,13 @@ def eval_push_model(cfg: EvalPushConfig) -> None:
         print(f"{source}: {result['pushes']} pushes, {result['collisions']} collisions")
         for name in result["rows"]:
             r = result[name]
+            shown = f"{name} †" if name in PRIVILEGED_ROWS else name
             print(
-                f"  {name:16s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "
+                f"  {shown:16s} occ mIoU {r['occ_miou']:.4f}  sem mIoU {r['sem_miou']:.4f}  "
                 f"occ ECE {r['occ_ece']:.4f}  sem ECE {r['sem_ece']:.4f}"
             )
+        if any(name in PRIVILEGED_ROWS for name in result["rows"]):
+            print("  † privileged: reads the objects' true motions from the simulator (a bound)")
 
 
 def run(cfg: RunConfig) -> None:

@@ -6,6 +6,9 @@ push against a random front object (lengths and directions within the task's pus
 `PushConfig.min_length`/`max_length`, `FAN_DEG`). `scene_parts` snapshots the object parts
 before a push and `oracle_post_push_belief` moves a belief by the objects' true motions since
 (`mapping.post_push.true_motion_belief`): the "oracle" post-push belief, an analysis bound.
+`map_object_motions` gives the map's own objects (the rollout's boxes) the true motions of
+the objects they stand for: the rollout with exact physics, which splits what the rollout
+loses into its objects and its motions.
 """
 
 from __future__ import annotations
@@ -13,6 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import torch
 
 from mem_maniskill.envs.pushing import PushResult
 from mem_maniskill.geometry.push import FAN_DEG, fan_direction
@@ -79,3 +83,26 @@ def oracle_post_push_belief(
     motion from `before` (`scene_parts` taken before the push) to now."""
     motions = object_motions(before, scene_parts(u, env_index))
     return true_motion_belief(belief, grid, before, motions)
+
+
+def map_object_motions(
+    u, boxes: Primitives, before: Primitives, reach: float, env_index: int = 0
+) -> torch.Tensor:
+    """Privileged: [N + 1, 4, 4] (row = the map box's instance id, row 0 the identity) for
+    each of the map's boxes (`envs.rollout.map_boxes`) the true rigid motion since `before`
+    (`scene_parts` taken before the push) of the object of its label whose base centre is
+    nearest its centre, within `reach` (m); the identity where there is none."""
+    truth = object_motions(before, scene_parts(u, env_index))
+    out = torch.eye(4).repeat(int(boxes.instance.max()) + 1 if len(boxes) else 1, 1, 1)
+    first = torch.ones(len(before), dtype=torch.bool)
+    first[1:] = before.instance[1:] != before.instance[:-1]
+    bases, centres = before.instance[first], before.pose[first, :2, 3]
+    labels = before.label[first]
+    for r in range(len(boxes)):
+        same = labels == boxes.label[r]
+        if not same.any():
+            continue
+        d = (centres[same] - boxes.pose[r, :2, 3]).norm(dim=-1)
+        if float(d.min()) <= reach:
+            out[boxes.instance[r]] = truth[bases[same][d.argmin()]]
+    return out

@@ -2,7 +2,8 @@
 believes, reading no simulator state of the scene.
 
 The map's objects (`mapping.topdown.instance_boxes`: each object instance of the belief as an
-upright box of its label) are built in a physics scene of their own, with the shelf's boards
+upright box of its label; with `shapes="class"` the catalogue shape of the label scaled to
+that box, `class_shape`) are built in a physics scene of their own, with the shelf's boards
 and walls (`shelf_scene.static_boxes`), the task's contact material and each class's density.
 The gripper body is a kinematic box that follows the executed push's tool path: in through the
 front at the push's heading, the stroke, the back-off, and out the way it came, at the push
@@ -21,14 +22,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import sapien
 import torch
 
-from mem_maniskill.envs.catalogue import object_class
+from mem_maniskill.envs.catalogue import ObjectClass, object_class
 from mem_maniskill.envs.config import PHYSICS_HZ, ShelfTaskConfig
-from mem_maniskill.envs.shelf_scene import static_boxes
+from mem_maniskill.envs.shelf_scene import add_part_collision, static_boxes
 from mem_maniskill.geometry.push import PushConfig, tool_corners
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.grid import GridSpec
@@ -83,6 +85,15 @@ class PushRollout:
     kept (the labels stay; the views after the push decide)."""
     seed: int = 0
     """Seed of the members' jitter."""
+    shapes: Literal["box", "class"] = "box"
+    """What each map object is simulated as: `box`, the upright box of its columns (less
+    `shrink`); `class`, the catalogue shape of its label (box, upright cylinder, or body and
+    neck: `class_shape`), scaled to the box's extents less `class_fat` within the task's
+    scale range (`shrink` unused)."""
+    class_fat: float = 0.01
+    """How much wider and deeper the map draws an object than it is (m): the median excess of
+    the map's box extents over the true footprints, 253 objects of 24 validation scenes after
+    12 views."""
     veto_margin: float = 0.02
     """The veto (`rollout_falls`) also counts an object that moves and ends with its centre
     within this of the board's open front edge as falling (m): the map draws front objects
@@ -121,6 +132,10 @@ class PushRollout:
             )
         if self.min_cells < 1:
             raise ValueError(f"{prefix}min_cells={self.min_cells}: must be >= 1")
+        if self.shapes not in ("box", "class"):
+            raise ValueError(f"{prefix}shapes={self.shapes!r}: allowed 'box', 'class'")
+        if not 0.0 <= self.class_fat < 0.05:
+            raise ValueError(f"{prefix}class_fat={self.class_fat}: allowed [0, 0.05) m")
         if not 0.0 <= self.veto_margin < 0.1:
             raise ValueError(f"{prefix}veto_margin={self.veto_margin}: allowed [0, 0.1) m")
         if not 1 <= self.veto_members <= self.members:
@@ -148,6 +163,21 @@ def _dense(corners: np.ndarray, step: float) -> np.ndarray:
     return np.concatenate(out)
 
 
+def class_shape(label: int, size: torch.Tensor, task: ShelfTaskConfig, fat: float) -> ObjectClass:
+    """The catalogue shape of class `label` scaled to a map box of full extents `size` [3]
+    (its x along the long axis of the object's columns, as the catalogue's footprints have
+    their long side along x): each footprint axis by the box's extent less `fat` over the
+    class's, the height by the box's over the class's, clipped to the task's scale ranges."""
+    cls = object_class(label)
+    (fx, fy), (lo, hi) = cls.footprint, task.scene.scale_xy
+    if fy > fx:
+        raise ValueError(f"class {cls.name}: footprint {fx} x {fy} m must be longest along x")
+    along = float(np.clip((float(size[0]) - fat) / fx, lo, hi))
+    across = float(np.clip((float(size[1]) - fat) / fy, lo, hi))
+    up = float(np.clip(float(size[2]) / cls.height, *task.scene.scale_z))
+    return cls.scaled((along, across, up))
+
+
 class _Scene:
     """The rollout's physics scene: shelf, the map's boxes and the kinematic gripper body."""
 
@@ -155,6 +185,7 @@ class _Scene:
         self.scene = sapien.Scene([sapien.physx.PhysxCpuSystem()])
         self.scene.set_timestep(1.0 / cfg.sim_freq)
         self.freq = cfg.sim_freq
+        self.task = task
         ph = task.physics
         self.material = sapien.physx.PhysxMaterial(
             ph.static_friction, ph.dynamic_friction, ph.restitution
@@ -167,18 +198,34 @@ class _Scene:
         self.objects = [self._object(boxes, r, cfg) for r in range(len(boxes))]
 
     def _object(self, boxes: Primitives, r: int, cfg: PushRollout) -> sapien.Entity:
-        half = np.maximum(boxes.size[r].numpy() / 2 - cfg.shrink, 0.002)
-        half[2] = max(float(boxes.size[r, 2]) / 2 - cfg.shrink / 2, 0.002)
-        b = self.scene.create_actor_builder()
-        density = object_class(int(boxes.label[r])).density
-        b.add_box_collision(half_size=half.tolist(), material=self.material, density=density)
         pose = boxes.pose[r].numpy()
         yaw = math.atan2(pose[1, 0], pose[0, 0])
-        b.set_initial_pose(sapien.Pose(p=(pose[:3, 3] + [0, 0, 1e-3]).tolist(), q=_yaw_quat(yaw)))
+        b = self.scene.create_actor_builder()
+        drop = self._add_class_shape(b, boxes, r, cfg) if cfg.shapes == "class" else 0.0
+        if cfg.shapes == "box":
+            self._add_box(b, boxes, r, cfg)
+        origin = pose[:3, 3] + [0, 0, 1e-3 - drop]
+        b.set_initial_pose(sapien.Pose(p=origin.tolist(), q=_yaw_quat(yaw)))
         entity = b.build(name=f"map_object_{r}")
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         body.max_depenetration_velocity = cfg.depenetration_speed
         return entity
+
+    def _add_box(self, b, boxes: Primitives, r: int, cfg: PushRollout) -> None:
+        """The box less `cfg.shrink` about its centre (the actor's origin)."""
+        half = np.maximum(boxes.size[r].numpy() / 2 - cfg.shrink, 0.002)
+        half[2] = max(float(boxes.size[r, 2]) / 2 - cfg.shrink / 2, 0.002)
+        density = object_class(int(boxes.label[r])).density
+        b.add_box_collision(half_size=half.tolist(), material=self.material, density=density)
+
+    def _add_class_shape(self, b, boxes: Primitives, r: int, cfg: PushRollout) -> float:
+        """The class's parts (`class_shape`, collision shapes as the task builds them) about
+        the actor's origin at their base; returns how far below the box's centre that origin
+        is (the box's bottom)."""
+        shape = class_shape(int(boxes.label[r]), boxes.size[r], self.task, cfg.class_fat)
+        for part in shape.parts:
+            add_part_collision(b, part, shape.density, self.material)
+        return float(boxes.size[r, 2]) / 2
 
     def tool(self, swept: SweptVolume, push: PushConfig) -> sapien.Entity:
         """The gripper body as a kinematic box; its pose is the tool point's (x, y) at z = 0

@@ -18,6 +18,7 @@ from mani_skill.utils.scene_builder.scene_builder import SceneBuilder
 from mani_skill.utils.structs import Actor, Pose
 from sapien.physx import PhysxMaterial
 
+from mem_maniskill.envs.catalogue import Part
 from mem_maniskill.envs.collision import BOX, CYLINDER, CollisionWorld
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.layout import Placement
@@ -32,6 +33,22 @@ CYLINDER_MESH = asset_path("shapes", "cylinder.obj")
 SAPIEN's own cylinder collision shape crashes the process (a segfault inside its contact
 code) for some scenes where a can rests against a box, so cans collide as PhysX convex
 meshes; they are drawn as true cylinders."""
+
+
+def add_part_collision(
+    b: sapien.ActorBuilder, part: Part, density: float, material: PhysxMaterial
+) -> None:
+    """The collision shape of one object part about the object's origin (on its base): a box,
+    or a cylinder as the `CYLINDER_MESH` prism."""
+    offset = sapien.Pose(p=list(part.offset))
+    if part.kind == "box":
+        half = [s / 2 for s in part.size]
+        b.add_box_collision(offset, half, material=material, density=density)
+    else:
+        r, hl = part.size[0] / 2, part.size[2] / 2
+        b.add_convex_collision_from_file(
+            str(CYLINDER_MESH), offset, [r, r, hl], material=material, density=density
+        )
 
 
 @dataclass(frozen=True)
@@ -168,19 +185,11 @@ class ShelfSceneBuilder(SceneBuilder):
         color = sapien.render.RenderMaterial(base_color=[*cls.color, 1.0], roughness=0.6)
         for part in cls.parts:
             offset = sapien.Pose(p=list(part.offset))
+            add_part_collision(b, part, cls.density, self.material)
             if part.kind == "box":
-                half = [s / 2 for s in part.size]
-                b.add_box_collision(offset, half, material=self.material, density=cls.density)
-                b.add_box_visual(offset, half, material=color)
+                b.add_box_visual(offset, [s / 2 for s in part.size], material=color)
             else:
                 r, hl = part.size[0] / 2, part.size[2] / 2
-                b.add_convex_collision_from_file(
-                    str(CYLINDER_MESH),
-                    offset,
-                    [r, r, hl],
-                    material=self.material,
-                    density=cls.density,
-                )
                 b.add_cylinder_visual(offset * _X_TO_Z, r, hl, material=color)
 
     def placement_poses(self, env_idx: torch.Tensor) -> torch.Tensor:

@@ -6,7 +6,11 @@ prediction as it is (`push_model`), the same gated (`gated`: the pre-push belief
 the push can change nothing, `mapping.post_push.gated_belief`), the push simulated on the
 map's own objects (`rollout`, `envs.rollout`: what an ensemble of rollouts agrees on
 carried, what it disputes forgotten; no scene state read) and, on the live scenes
-only, the privileged `oracle` (each object's cells moved by its true motion; an analysis bound).
+only, two privileged rows, analysis bounds: `oracle` (each object's cells moved by its true
+motion) and `oracle_motions` (the rollout's objects, the map's boxes, each carried by the true
+motion of the object it stands for: what the rollout would give with exact physics, so
+`oracle_motions` - `rollout` is what its motions lose and `oracle` - `oracle_motions` what its
+objects lose).
 
 Two sources of pushes. Live (default): for each test scene, build the belief from a few views
 (observation CNABU, or classical fusion when its weights are missing), then execute random
@@ -40,22 +44,24 @@ from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.privileged import (
     PrivilegedPushConfig,
+    map_object_motions,
     oracle_post_push_belief,
     privileged_push,
     scene_parts,
 )
-from mem_maniskill.envs.rollout import PushRollout, rollout_post_push_belief
+from mem_maniskill.envs.rollout import PushRollout, map_boxes, rollout_post_push_belief
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.geometry.push import PushConfig
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.ground_truth import GroundTruth
+from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.post_push import PostPushGate
+from mem_maniskill.mapping.post_push import PostPushGate, true_motion_belief
 from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.swept import SweptVolume
 
 ROWS = ("prior", "rigid", "push_model", "gated", "rollout")
-"""The rows of every evaluation (live runs add `oracle`)."""
+PRIVILEGED_ROWS = ("oracle", "oracle_motions")
+"""The rows of every evaluation (live runs add the privileged `oracle` and `oracle_motions`)."""
 
 
 @dataclass
@@ -68,6 +74,9 @@ class EvalPushConfig:
     """Live: pushes per scene (each from the state the previous one left)."""
     views: int = 6
     """Live: views before the first push."""
+    task: Path | None = None
+    """Live: task spec YAML (default: tasks/shelf.yaml), e.g. tasks/shelf_sparse.yaml to ask
+    how the rows fare where a push has room and touches fewer objects."""
     data: Path | None = None
     """A push dataset (`mem generate --pushes K`) instead of live scenes: its views make the
     pre-push beliefs, its pushes are scored (`seeds`, `pushes`, `views` unused)."""
@@ -82,12 +91,19 @@ class EvalPushConfig:
     camera_width: int = 320
     camera_height: int = 240
     push_tries: int = 30
+    match_reach: float = 0.08
+    """Live, `oracle_motions`: a map box stands for the nearest object of its label whose
+    base centre is within this of its centre (m)."""
     json: bool = False
     device: str = "cpu"
 
     def validate(self) -> None:
         if self.data is None and (self.pushes < 1 or self.views < 1):
             raise ValueError(f"pushes={self.pushes}, views={self.views}: both must be >= 1")
+        if self.match_reach <= 0:
+            raise ValueError(f"match_reach={self.match_reach}: must be > 0 m")
+        if self.data is not None and self.task is not None:
+            raise ValueError(f"task={self.task}: live scenes only; a dataset has its own scenes")
         if self.data is not None and not Path(self.data).is_dir():
             raise ValueError(f"data={self.data}: not a dataset folder")
         self.gate.validate("gate.")
@@ -183,7 +199,9 @@ def _live(cfg: EvalPushConfig, models: _Models, scores: _Scores) -> tuple[int, i
     from mem_maniskill.envs.shelf_env import make_shelf_env
 
     grid = models.plain.grid
-    env = make_shelf_env(camera_width=cfg.camera_width, camera_height=cfg.camera_height)
+    env = make_shelf_env(
+        camera_width=cfg.camera_width, camera_height=cfg.camera_height, task_config=cfg.task
+    )
     u = env.unwrapped
     models.task, models.push = u.task_config, u.push_config
     seq = ViewSequence(views=cfg.views, max_tries=max(60, 5 * cfg.views))
@@ -193,7 +211,7 @@ def _live(cfg: EvalPushConfig, models: _Models, scores: _Scores) -> tuple[int, i
         belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
         for _, ev in observed_views(u, seed, seq, grid, cfg.device):
             belief = models.updater.update(belief, ev)
-        beliefs = {row: belief for row in (*ROWS, "oracle")}
+        beliefs = {row: belief for row in (*ROWS, *PRIVILEGED_ROWS)}
         rng = PrivilegedPushConfig().rng(seed)
         for _ in range(cfg.pushes):
             parts = scene_parts(u)
@@ -201,14 +219,28 @@ def _live(cfg: EvalPushConfig, models: _Models, scores: _Scores) -> tuple[int, i
             if res is None:
                 break
             gt = u.scene_ground_truth(grid)
-            oracle = oracle_post_push_belief(u, beliefs["oracle"], grid, parts)
-            beliefs = {**models.post_push(beliefs, res.swept), "oracle": oracle}
+            beliefs = {
+                **models.post_push(beliefs, res.swept),
+                **_privileged_rows(u, beliefs, grid, parts, cfg),
+            }
             for row, b in beliefs.items():
                 scores.add(row, b, gt)
             count += 1
             collisions += res.collision
     env.close()
     return count, collisions
+
+
+def _privileged_rows(
+    u, beliefs: dict[str, Belief], grid, parts: Primitives, cfg: EvalPushConfig
+) -> dict[str, Belief]:
+    """The privileged rows after the push just executed (`parts`: the scene before it)."""
+    boxes = map_boxes(beliefs["oracle_motions"], grid, cfg.rollout)
+    motions = map_object_motions(u, boxes, parts, cfg.match_reach)
+    return {
+        "oracle": oracle_post_push_belief(u, beliefs["oracle"], grid, parts),
+        "oracle_motions": true_motion_belief(beliefs["oracle_motions"], grid, boxes, motions),
+    }
 
 
 def _from_dataset(root: Path, models: _Models, scores: _Scores) -> tuple[int, int]:

@@ -9,14 +9,21 @@ from mem_maniskill.cnabu.views import ViewSequence, observed_views
 from mem_maniskill.envs.catalogue import NUM_CLASSES
 from mem_maniskill.envs.privileged import (
     PrivilegedPushConfig,
+    map_object_motions,
     oracle_post_push_belief,
     privileged_push,
     scene_parts,
 )
+from mem_maniskill.envs.rollout import map_boxes
 from mem_maniskill.mapping.belief import Belief
-from mem_maniskill.mapping.ground_truth import ground_truth
+from mem_maniskill.mapping.ground_truth import Primitives, ground_truth
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.post_push import moved_instances, object_motions, select_parts
+from mem_maniskill.mapping.post_push import (
+    moved_instances,
+    object_motions,
+    select_parts,
+    true_motion_belief,
+)
 
 SEED = 200003  # a hard test scene
 
@@ -59,3 +66,18 @@ def test_oracle_post_push_belief_follows_the_true_motions(shelf_env):
     left = map_metrics(exact, truth)
     assert moved_exact["occ_miou"] > 0.95 and moved_exact["sem_miou"] > 0.93
     assert moved_exact["occ_miou"] > left["occ_miou"] + 0.01
+
+    # The map's own objects (the rollout's boxes) carried by the true motions of the objects
+    # they stand for: on the exact map nearly the oracle; a box whose label no object near it
+    # has keeps its place.
+    boxes = map_boxes(exact, grid)
+    motions = map_object_motions(u, boxes, before, reach=0.08)
+    carried = map_metrics(true_motion_belief(exact, grid, boxes, motions), truth)
+    assert carried["occ_miou"] > moved_exact["occ_miou"] - 0.02
+    assert carried["sem_miou"] > moved_exact["sem_miou"] - 0.03
+    assert carried["sem_miou"] > left["sem_miou"] + 0.01
+    turned = (motions[boxes.instance] - torch.eye(4)).abs().amax(dim=(1, 2)) > 1e-4
+    assert 1 <= int(turned.sum()) <= len(moved)
+    stray = Primitives(boxes.kind[:1], boxes.pose[:1], boxes.size[:1], boxes.label[:1] * 0 + 99,
+                       boxes.instance[:1])  # fmt: skip
+    assert torch.equal(map_object_motions(u, stray, before, reach=0.08)[1], torch.eye(4))

@@ -4,13 +4,17 @@ physics with the shelf and the gripper body, the pushed object's cells carried a
 import math
 
 import pytest
+import sapien
 import torch
 from truth import exact_belief
 
+from mem_maniskill.envs.catalogue import object_class
 from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.rollout import (
     PushRollout,
     RolloutOutcome,
+    _Scene,
+    class_shape,
     rollout_ensemble,
     rollout_falls,
     rollout_motions,
@@ -112,6 +116,44 @@ def test_the_veto_counts_an_object_brought_to_the_front_edge_as_falling():
     assert rollout_falls(front, swept, TASK, PUSH, more).tolist() == [True]
 
 
+def test_class_shapes_are_the_catalogue_shapes_scaled_to_the_map_box():
+    soup = object_class("tomato_soup_can")  # 6.6 cm across, 10.1 cm tall
+    (can,) = class_shape(soup.label, torch.tensor([0.0859, 0.076, 0.2]), TASK, 0.01).parts
+    # x scaled 1.15, y 1.0: a cylinder stays round (their geometric mean); the height is
+    # clipped to the task's largest height scale (1.0).
+    assert can.kind == "cylinder" and can.size[2] == pytest.approx(0.101)
+    assert can.size[0] == pytest.approx(0.066 * math.sqrt(1.15), abs=1e-4)
+    (clipped,) = class_shape(soup.label, torch.tensor([0.5, 0.5, 0.01]), TASK, 0.01).parts
+    assert clipped.size == pytest.approx((0.066 * 1.2, 0.066 * 1.2, 0.101 * 0.9))
+    mustard = class_shape(
+        object_class("mustard_bottle").label, torch.tensor([0.105, 0.068, 0.19]), TASK, 0.01
+    )
+    assert [p.kind for p in mustard.parts] == ["box", "cylinder"]  # body and neck
+    assert mustard.parts[0].size[:2] == pytest.approx((0.095, 0.058))
+
+
+def test_class_shaped_objects_are_simulated_as_their_catalogue_shapes():
+    """A soup can the map draws as a box: with `shapes="class"` it is a can on the board (the
+    task's collision shape of one), and the stroke in front of it carries it along."""
+    boxes = _boxes([(0.0, 0.85, 0.0)], size=(0.076, 0.076, 0.101))
+    boxes.label[:] = object_class("tomato_soup_can").label
+    cfg = PushRollout(shapes="class")
+    sim = _Scene(TASK, boxes, cfg)
+    body = sim.objects[0].find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
+    (shape,) = body.collision_shapes  # the task's can: a prism of the can's radius
+    assert isinstance(shape, sapien.physx.PhysxCollisionShapeConvexMesh)
+    assert shape.scale.tolist() == pytest.approx([0.033, 0.033, 0.0505], abs=1e-4)
+    sim.run(0.3)
+    assert float(sim.poses()[0, 2, 3]) == pytest.approx(TASK.shelf.board_z, abs=0.002)  # on it
+
+    swept = swept_volume((0.0, 0.80), (0.0, 0.90), math.pi / 2, 0, PUSH, TASK.shelf)
+    motions = rollout_motions(boxes, swept, TASK, PUSH, cfg)
+    shift = _centre_shift(boxes, motions)
+    assert 0.04 < float(shift[0, 1]) < 0.11 and abs(float(shift[0, 0])) < 0.03
+    assert float(motions[1, 2, 2]) > 0.99  # it stays upright
+    assert not rollout_falls(boxes, swept, TASK, PUSH, cfg).any()
+
+
 def test_only_objects_that_move_and_on_whose_place_the_members_agree_are_carried():
     boxes = _boxes([(-0.2, 0.8, 0.0), (0.0, 0.8, 0.0), (0.2, 0.8, 0.0)])
     motions = torch.eye(4).repeat(4, 1, 1)
@@ -150,8 +192,11 @@ def test_boxes_drawn_overlapping_part_without_counting_as_pushed():
         ("agree", 0.0),
         ("veto_margin", -0.01),
         ("veto_members", 5),
+        ("shapes", "mesh"),
+        ("class_fat", -0.01),
     ],
 )
 def test_bad_settings_name_the_field(field, value):
-    with pytest.raises(ValueError, match=f"post_push_rollout.{field}={value}"):
+    shown = repr(value) if isinstance(value, str) else value
+    with pytest.raises(ValueError, match=f"post_push_rollout.{field}={shown}"):
         PushRollout(**{field: value}).validate()

@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from mem_maniskill.cnabu.generate import GenerateConfig, generate
-from mem_maniskill.eval.push_eval import ROWS, EvalPushConfig, eval_push_model
+from mem_maniskill.eval.push_eval import PRIVILEGED_ROWS, ROWS, EvalPushConfig, eval_push_model
 from mem_maniskill.mapping.post_push import PostPushGate
 
 
@@ -35,6 +35,19 @@ def test_rows_from_a_push_dataset(tmp_path):
     assert hard["gated"]["occ_ece"] != res["gated"]["occ_ece"]
 
 
+def test_live_rows_include_the_privileged_bounds():
+    """A live val scene, one real push: the rows, then the two privileged ones; carried by
+    the true motions, the rollout's objects beat the map left as it was and come close to
+    the oracle."""
+    res = eval_push_model(
+        EvalPushConfig(seeds="100003", views=3, camera_width=160, camera_height=120)
+    )
+    assert res["pushes"] == 1 and res["rows"] == [*ROWS, *PRIVILEGED_ROWS]
+    oracle, motions, prior = res["oracle"], res["oracle_motions"], res["prior"]
+    assert motions["sem_miou"] > prior["sem_miou"] and motions["occ_miou"] > prior["occ_miou"]
+    assert motions["sem_miou"] > oracle["sem_miou"] - 0.05
+
+
 def test_inputs_are_checked_before_any_work(tmp_path):
     with pytest.raises(ValueError, match="data=.*not a dataset folder"):
         eval_push_model(EvalPushConfig(data=Path(tmp_path / "none")))
@@ -42,3 +55,7 @@ def test_inputs_are_checked_before_any_work(tmp_path):
         eval_push_model(EvalPushConfig(gate=PostPushGate(high=1.5)))
     with pytest.raises(ValueError, match="pushes=0"):
         eval_push_model(EvalPushConfig(pushes=0))
+    with pytest.raises(ValueError, match="match_reach=0.0: must be > 0"):
+        eval_push_model(EvalPushConfig(match_reach=0.0))
+    with pytest.raises(ValueError, match="task=.*: live scenes only"):
+        eval_push_model(EvalPushConfig(data=tmp_path, task=tmp_path / "shelf.yaml"))
