@@ -90,8 +90,9 @@ def map_object_motions(
 ) -> torch.Tensor:
     """Privileged: [N + 1, 4, 4] (row = the map box's instance id, row 0 the identity) for
     each of the map's boxes (`envs.rollout.map_boxes`) the true rigid motion since `before`
-    (`scene_parts` taken before the push) of the object of its label whose base centre is
-    nearest its centre, within `reach` (m); the identity where there is none."""
+    (`scene_parts` taken before the push, an object's parts in a row, its base first) of
+    the object of its label whose base centre is nearest its centre, within `reach` (m);
+    the identity where there is none."""
     truth = object_motions(before, scene_parts(u, env_index))
     out = torch.eye(4).repeat(int(boxes.instance.max()) + 1 if len(boxes) else 1, 1, 1)
     first = torch.ones(len(before), dtype=torch.bool)

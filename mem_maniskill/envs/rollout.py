@@ -87,13 +87,13 @@ class PushRollout:
     """Seed of the members' jitter."""
     shapes: Literal["box", "class"] = "box"
     """What each map object is simulated as: `box`, the upright box of its columns (less
-    `shrink`); `class`, the catalogue shape of its label (box, upright cylinder, or body and
-    neck: `class_shape`), scaled to the box's extents less `class_fat` within the task's
-    scale range (`shrink` unused)."""
+    `shrink`); `class`, the catalogue shape of its label (box, can, or body and neck:
+    `class_shape`, with the task's collision shapes), scaled to the box's extents less
+    `class_fat` within the task's scale ranges (`shrink` unused)."""
     class_fat: float = 0.01
     """How much wider and deeper the map draws an object than it is (m): the median excess of
-    the map's box extents over the true footprints, 253 objects of 24 validation scenes after
-    12 views."""
+    the map's box extents over the true footprints (1.1 cm along, 0.8 cm across; 506 objects
+    of 24 validation scenes after 12 views)."""
     veto_margin: float = 0.02
     """The veto (`rollout_falls`) also counts an object that moves and ends with its centre
     within this of the board's open front edge as falling (m): the map draws front objects
@@ -201,22 +201,22 @@ class _Scene:
         pose = boxes.pose[r].numpy()
         yaw = math.atan2(pose[1, 0], pose[0, 0])
         b = self.scene.create_actor_builder()
-        drop = self._add_class_shape(b, boxes, r, cfg) if cfg.shapes == "class" else 0.0
-        if cfg.shapes == "box":
-            self._add_box(b, boxes, r, cfg)
-        origin = pose[:3, 3] + [0, 0, 1e-3 - drop]
+        add = self._add_class_shape if cfg.shapes == "class" else self._add_box
+        origin = pose[:3, 3] + [0, 0, 1e-3 - add(b, boxes, r, cfg)]
         b.set_initial_pose(sapien.Pose(p=origin.tolist(), q=_yaw_quat(yaw)))
         entity = b.build(name=f"map_object_{r}")
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)
         body.max_depenetration_velocity = cfg.depenetration_speed
         return entity
 
-    def _add_box(self, b, boxes: Primitives, r: int, cfg: PushRollout) -> None:
-        """The box less `cfg.shrink` about its centre (the actor's origin)."""
+    def _add_box(self, b, boxes: Primitives, r: int, cfg: PushRollout) -> float:
+        """The box less `cfg.shrink` about the actor's origin, its centre; returns 0 (how far
+        below the box's centre that origin is, as `_add_class_shape`)."""
         half = np.maximum(boxes.size[r].numpy() / 2 - cfg.shrink, 0.002)
         half[2] = max(float(boxes.size[r, 2]) / 2 - cfg.shrink / 2, 0.002)
         density = object_class(int(boxes.label[r])).density
         b.add_box_collision(half_size=half.tolist(), material=self.material, density=density)
+        return 0.0
 
     def _add_class_shape(self, b, boxes: Primitives, r: int, cfg: PushRollout) -> float:
         """The class's parts (`class_shape`, collision shapes as the task builds them) about
