@@ -86,14 +86,13 @@ def oracle_post_push_belief(
 
 
 def map_object_motions(
-    u, boxes: Primitives, before: Primitives, reach: float, env_index: int = 0
+    boxes: Primitives, before: Primitives, truth: torch.Tensor, reach: float
 ) -> torch.Tensor:
     """Privileged: [N + 1, 4, 4] (row = the map box's instance id, row 0 the identity) for
-    each of the map's boxes (`envs.rollout.map_boxes`) the true rigid motion since `before`
-    (`scene_parts` taken before the push, an object's parts in a row, its base first) of
-    the object of its label whose base centre is nearest its centre, within `reach` (m);
-    the identity where there is none."""
-    truth = object_motions(before, scene_parts(u, env_index))
+    each of the map's boxes (`envs.rollout.map_boxes`) the true motion (`truth`, the
+    `object_motions` of the parts `before` the push, an object's parts in a row, its base
+    first) of the object of its label whose base centre is nearest its centre, within
+    `reach` (m); the identity where there is none."""
     out = torch.eye(4).repeat(int(boxes.instance.max()) + 1 if len(boxes) else 1, 1, 1)
     first = torch.ones(len(before), dtype=torch.bool)
     first[1:] = before.instance[1:] != before.instance[:-1]

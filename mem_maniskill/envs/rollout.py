@@ -202,7 +202,8 @@ class _Scene:
         yaw = math.atan2(pose[1, 0], pose[0, 0])
         b = self.scene.create_actor_builder()
         add = self._add_class_shape if cfg.shapes == "class" else self._add_box
-        origin = pose[:3, 3] + [0, 0, 1e-3 - add(b, boxes, r, cfg)]
+        drop = add(b, boxes, r, cfg)
+        origin = pose[:3, 3] + [0, 0, 1e-3 - drop]
         b.set_initial_pose(sapien.Pose(p=origin.tolist(), q=_yaw_quat(yaw)))
         entity = b.build(name=f"map_object_{r}")
         body = entity.find_component_by_type(sapien.physx.PhysxRigidDynamicComponent)

@@ -45,7 +45,6 @@ from mem_maniskill.envs.config import ShelfTaskConfig
 from mem_maniskill.envs.privileged import (
     PrivilegedPushConfig,
     map_object_motions,
-    oracle_post_push_belief,
     privileged_push,
     scene_parts,
 )
@@ -53,9 +52,10 @@ from mem_maniskill.envs.rollout import PushRollout, map_boxes, rollout_post_push
 from mem_maniskill.eval.belief_eval import parse_seeds
 from mem_maniskill.geometry.push import PushConfig
 from mem_maniskill.mapping.belief import Belief
+from mem_maniskill.mapping.grid import GridSpec
 from mem_maniskill.mapping.ground_truth import GroundTruth, Primitives
 from mem_maniskill.mapping.metrics import map_metrics
-from mem_maniskill.mapping.post_push import PostPushGate, true_motion_belief
+from mem_maniskill.mapping.post_push import PostPushGate, object_motions, true_motion_belief
 from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.swept import SweptVolume
 
@@ -232,13 +232,15 @@ def _live(cfg: EvalPushConfig, models: _Models, scores: _Scores) -> tuple[int, i
 
 
 def _privileged_rows(
-    u, beliefs: dict[str, Belief], grid, parts: Primitives, cfg: EvalPushConfig
+    u, beliefs: dict[str, Belief], grid: GridSpec, parts: Primitives, cfg: EvalPushConfig
 ) -> dict[str, Belief]:
-    """The privileged rows after the push just executed (`parts`: the scene before it)."""
+    """The privileged rows after the push just executed (`parts`: the scene before it),
+    from one reading of the objects' true motions (`oracle_post_push_belief`'s)."""
+    truth = object_motions(parts, scene_parts(u))
     boxes = map_boxes(beliefs["oracle_motions"], grid, cfg.rollout)
-    motions = map_object_motions(u, boxes, parts, cfg.match_reach)
+    motions = map_object_motions(boxes, parts, truth, cfg.match_reach)
     return {
-        "oracle": oracle_post_push_belief(u, beliefs["oracle"], grid, parts),
+        "oracle": true_motion_belief(beliefs["oracle"], grid, parts, truth),
         "oracle_motions": true_motion_belief(beliefs["oracle_motions"], grid, boxes, motions),
     }
 

@@ -71,7 +71,8 @@ def test_oracle_post_push_belief_follows_the_true_motions(shelf_env):
     # they stand for: on the exact map nearly the oracle; a box whose label no object near it
     # has keeps its place.
     boxes = map_boxes(exact, grid)
-    motions = map_object_motions(u, boxes, before, reach=0.08)
+    truth_motions = object_motions(before, scene_parts(u))
+    motions = map_object_motions(boxes, before, truth_motions, reach=0.08)
     carried = map_metrics(true_motion_belief(exact, grid, boxes, motions), truth)
     assert carried["occ_miou"] > moved_exact["occ_miou"] - 0.02
     assert carried["sem_miou"] > moved_exact["sem_miou"] - 0.03
@@ -80,4 +81,4 @@ def test_oracle_post_push_belief_follows_the_true_motions(shelf_env):
     assert 1 <= int(turned.sum()) <= len(moved)
     stray = Primitives(boxes.kind[:1], boxes.pose[:1], boxes.size[:1], boxes.label[:1] * 0 + 99,
                        boxes.instance[:1])  # fmt: skip
-    assert torch.equal(map_object_motions(u, stray, before, reach=0.08)[1], torch.eye(4))
+    assert torch.equal(map_object_motions(stray, before, truth_motions, 0.08)[1], torch.eye(4))
