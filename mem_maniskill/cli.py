@@ -57,18 +57,19 @@ class ScenesHardConfig:
 
 @dataclass
 class BenchConfig:
-    """`mem bench fusion|env|vig|plan|nbv-env`: timings compared against a reference in the
-    same run."""
+    """`mem bench fusion|env|vig|plan|nbv-env|sac`: timings compared against a reference in
+    the same run."""
 
-    what: tyro.conf.Positional[Literal["fusion", "env", "vig", "plan", "nbv-env"]]
+    what: tyro.conf.Positional[Literal["fusion", "env", "vig", "plan", "nbv-env", "sac"]]
     """fusion: ours vs Open3D VoxelBlockGrid on the same frames; env: reset and camera moves
     (planner vs the reference planner); vig: batched VIG of the 300 fixed views vs a per-ray
     reference; plan: view-selection, push-selection and iteration seconds of every method on
     one scene, push selection also against its per-candidate reference; nbv-env:
-    MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling)."""
+    MEM-ShelfNBV-v1 steps/s with 1 and 2 processes (scaling); sac: the NBV agent's SAC update
+    (stages) against Stable-Baselines3's on the same replay buffer."""
     frames: int = 10
     """Frames (fusion) or camera moves and push plans (env) to time; vig: reference views =
-    frames // 5; nbv-env: steps per process."""
+    frames // 5; nbv-env: steps per process; sac: updates per variant."""
     stride: int = 16
     """vig: pixel stride of the cast rays."""
     seed: int = 3
@@ -81,6 +82,8 @@ class BenchConfig:
     """nbv-env: also time view selection by this trained policy (a SAC .zip); plan: the
     policy file of the RL methods (default: the shipped ones, skipped when missing)."""
     device: str = "cpu"
+    threads: int | None = None
+    """sac: torch threads (default: torch's own choice)."""
 
 
 def scene(cfg: SceneConfig) -> list[dict]:
@@ -153,7 +156,12 @@ def bench(cfg: BenchConfig) -> None:
         "plan": b.bench_plan,
         "nbv-env": b.bench_nbv_env,
     }
-    result = jobs[cfg.what](cfg)
+    if cfg.what == "sac":
+        from mem_maniskill.eval.bench_sac import bench_sac
+
+        result = bench_sac(cfg.frames, cfg.device, cfg.threads, cfg.seed)
+    else:
+        result = jobs[cfg.what](cfg)
     print(json.dumps(result, indent=1))
 
 

@@ -4,10 +4,11 @@ MEM-ShelfNBV-v1 on the GPU simulator with N sub-scenes (N = 1, 16, 64, 256): env
 (random views), peak GPU memory, the scaling efficiency (steps/s per sub-scene relative to
 N = 1) and how far each feasible view's camera ended from its requested position (the
 kinematic move must reach the GPU sim); the stages of one step at `--stage-envs` sub-scenes
-(`mem bench nbv-env`'s table, against its references); then SAC gradient steps on the GPU
-with the paper's batch of 256. Each run has its own process and time limit, so one failure
-or hang does not hide the others; the results are printed as one JSON object (and written
-to `--out` if given). Without CUDA it says so and exits 0.
+(`mem bench nbv-env`'s table, against its references); then `mem bench sac` on the GPU
+(the NBV agent's update at the paper's batch of 256, its stages and SB3's update). Each
+env run has its own process and time limit, so one failure or hang does not hide the
+others; the results are printed as one JSON object (and written to `--out` if given).
+Without CUDA it says so and exits 0.
 """
 
 from __future__ import annotations
@@ -109,32 +110,6 @@ def _in_process(target, args: tuple, timeout: float, label: dict) -> dict:
     return queue.get() if not queue.empty() else label
 
 
-def sac_updates(gradient_steps: int = 50, batch_size: int = 256) -> dict:
-    """Time SAC gradient steps on CUDA on a replay buffer of random NBV observations."""
-    import numpy as np
-    from stable_baselines3.common.logger import configure
-
-    from mem_maniskill.rl.policy import untrained_sac
-
-    model = untrained_sac(2000, batch_size=batch_size, device="cuda")
-    model.set_logger(configure(None, []))
-    space = model.observation_space
-    for _ in range(1000):
-        o = {k: v[None] for k, v in space.sample().items()}
-        model.replay_buffer.add(o, o, np.zeros((1, 6), "float32"), np.zeros(1), np.zeros(1), [{}])
-    model.train(gradient_steps=2, batch_size=batch_size)
-    torch.cuda.synchronize()
-    t = time.perf_counter()
-    model.train(gradient_steps=gradient_steps, batch_size=batch_size)
-    torch.cuda.synchronize()
-    ms = (time.perf_counter() - t) / gradient_steps * 1000
-    return {
-        "gradient_steps": gradient_steps,
-        "batch_size": batch_size,
-        "ms_per_update": round(ms, 2),
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 256])
@@ -159,7 +134,9 @@ def main(argv: list[str] | None = None) -> int:
         if base:
             r["scaling_efficiency"] = round(r["env_steps_per_s"] / (base * r["num_envs"]), 3)
     try:
-        result["sac"] = sac_updates()
+        from mem_maniskill.eval.bench_sac import bench_sac
+
+        result["sac"] = bench_sac(updates=20, device="cuda")
     except Exception as e:
         result["sac"] = {"error": f"{type(e).__name__}: {e}"}
     text = json.dumps(result, indent=1)

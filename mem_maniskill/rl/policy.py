@@ -27,6 +27,7 @@ from torch import nn
 from mem_maniskill.cnabu.checkpoint import load_tensors
 from mem_maniskill.fileio import config_from_dict, config_json, save_atomic
 from mem_maniskill.rl.observation import observation_space
+from mem_maniskill.rl.sac import NBVSAC
 
 
 def _conv_encoder(channels: int) -> nn.Sequential:
@@ -47,23 +48,31 @@ class NBVExtractor(BaseFeaturesExtractor):
         self.actions = nn.Sequential(nn.Flatten(), nn.Linear(n_act, 64), nn.LeakyReLU())
         self.project = nn.Sequential(nn.Linear(64 * 3, features_dim), nn.LeakyReLU())
 
+    memory_format = torch.channels_last
+    """The layout the conv encoders read the maps in. Channels-last runs the update's convs
+    faster than the default layout on CPU (`mem bench sac` times both); the bench sets
+    `torch.contiguous_format` on an instance for its reference."""
+
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         # SB3 has already scaled the uint8 maps to [0, 1].
-        parts = [self.enriched(obs["enriched"]), self.heights(obs["heights"])]
+        enriched, heights = (
+            obs[k].contiguous(memory_format=self.memory_format) for k in ("enriched", "heights")
+        )
+        parts = [self.enriched(enriched), self.heights(heights)]
         return self.project(torch.cat(parts + [self.actions(obs["actions"])], dim=1))
 
 
 def sac_on_spaces(
     obs_space: gym.spaces.Dict, act_space: gym.spaces.Box, buffer_size: int, **kwargs
 ) -> SAC:
-    """A SAC agent ("MultiInputPolicy" with the NBV extractor) on these spaces, without an
-    env: the agent a policy file is loaded into, and the one of GPU timing and tests."""
+    """A SAC agent (`NBVSAC`, "MultiInputPolicy" with the NBV extractor) on these spaces,
+    without an env: the agent a policy file is loaded into, and the one of benches and tests."""
 
     class Spaces(gym.Env):
         observation_space, action_space = obs_space, act_space
 
     policy_kwargs = dict(kwargs.pop("policy_kwargs", {}), features_extractor_class=NBVExtractor)
-    return SAC(
+    return NBVSAC(
         "MultiInputPolicy", Spaces(), buffer_size=buffer_size, policy_kwargs=policy_kwargs, **kwargs
     )
 

@@ -1,4 +1,4 @@
-"""`mem train-nbv`: SAC (Stable-Baselines3) on MEM-ShelfNBV-v1.
+"""`mem train-nbv`: SAC (SB3's, with the update of `rl.sac.NBVSAC`) on MEM-ShelfNBV-v1.
 
 Hyper-parameters come from a zoo-style YAML (`tasks/nbv_sac.yaml`: env ID -> SB3 arguments)
 with single values overridden on the CLI. Environments run one per process (SubprocVecEnv,
@@ -46,6 +46,7 @@ from mem_maniskill.rl.policy import (
     save_policy,
 )
 from mem_maniskill.rl.replay import load_replay_buffer, save_replay_buffer
+from mem_maniskill.rl.sac import NBVSAC
 
 REPLAY_BUFFER = "checkpoint/replay_buffer.npz"
 """A run's checkpointed replay buffer, in OUT."""
@@ -420,7 +421,7 @@ def _train(
     )
     eval_env = make_nbv_env(hp.budget, hp.reward)
     try:
-        model = SAC(
+        model = NBVSAC(
             hp.policy,
             venv,
             policy_kwargs=dict(hp.policy_kwargs, features_extractor_class=NBVExtractor),
