@@ -3,9 +3,10 @@
 Three agents with the same initial networks update on the same replay buffer of NBV
 observations (the coarse grid's maps, random values: a conv's cost does not depend on
 them), in alternating rounds:
-- `sb3_contiguous`: Stable-Baselines3's `SAC.train` with the extractor reading the maps in
-  the default layout, the update as SB3 alone would run it (the reference);
-- `sb3`: the same update on channels-last maps (the extractor's layout);
+- `sb3_contiguous`: Stable-Baselines3's `SAC.train` with the extractor's conv weights in
+  the default layout and its activations out of place, the update as SB3 and a plain
+  PyTorch extractor would run it (the reference);
+- `sb3`: the same update with the extractor as it is (channels-last, in-place activations);
 - `nbv`: `NBVSAC.train` (channels-last, the critics' extractor outside the actor's backward).
 The table gives `nbv`'s stages (`SAC_STAGES`, timed by `StageClock`); `equivalence` is the
 largest parameter difference between `sb3` and `nbv` after updates on the same batches and
@@ -46,8 +47,11 @@ def _agent(variant: str, transitions: int, batch_size: int, device: str) -> NBVS
     agent = untrained_sac(transitions, seed=0, batch_size=batch_size, device=device)
     agent.set_logger(configure(None, []))
     if variant == "sb3_contiguous":
-        for critic_or_actor in (agent.actor, agent.critic, agent.critic_target):
-            critic_or_actor.features_extractor.memory_format = torch.contiguous_format
+        for net in (agent.actor, agent.critic, agent.critic_target):
+            net.features_extractor.to(memory_format=torch.contiguous_format)
+            for m in net.features_extractor.modules():
+                if isinstance(m, torch.nn.LeakyReLU):
+                    m.inplace = False
     rng = np.random.default_rng(0)
     for _ in range(transitions):
         obs, next_obs = (

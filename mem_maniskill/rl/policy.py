@@ -33,7 +33,7 @@ from mem_maniskill.rl.sac import NBVSAC
 def _conv_encoder(channels: int) -> nn.Sequential:
     layers: list[nn.Module] = []
     for c_in, c_out in ((channels, 16), (16, 32), (32, 64)):
-        layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.LeakyReLU()]
+        layers += [nn.Conv2d(c_in, c_out, 3, stride=2, padding=1), nn.LeakyReLU(inplace=True)]
     return nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
 
 
@@ -47,18 +47,13 @@ class NBVExtractor(BaseFeaturesExtractor):
         n_act = int(np.prod(observation_space["actions"].shape))
         self.actions = nn.Sequential(nn.Flatten(), nn.Linear(n_act, 64), nn.LeakyReLU())
         self.project = nn.Sequential(nn.Linear(64 * 3, features_dim), nn.LeakyReLU())
-
-    memory_format = torch.channels_last
-    """The layout the conv encoders read the maps in. Channels-last runs the update's convs
-    faster than the default layout on CPU (`mem bench sac` times both); the bench sets
-    `torch.contiguous_format` on an instance for its reference."""
+        # Conv weights channels-last: the convs then run (and hand on) that layout, which
+        # trains faster on CPU than the default one (`mem bench sac` times both).
+        self.to(memory_format=torch.channels_last)
 
     def forward(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         # SB3 has already scaled the uint8 maps to [0, 1].
-        enriched, heights = (
-            obs[k].contiguous(memory_format=self.memory_format) for k in ("enriched", "heights")
-        )
-        parts = [self.enriched(enriched), self.heights(heights)]
+        parts = [self.enriched(obs["enriched"]), self.heights(obs["heights"])]
         return self.project(torch.cat(parts + [self.actions(obs["actions"])], dim=1))
 
 

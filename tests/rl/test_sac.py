@@ -3,6 +3,8 @@ batches, in less time, and `mem bench sac`'s stages and references."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -16,7 +18,6 @@ from mem_maniskill.eval.bench_sac import (
     max_parameter_difference,
     sac_table,
 )
-from mem_maniskill.rl.policy import NBVExtractor
 from mem_maniskill.rl.sac import NBVSAC
 
 
@@ -45,21 +46,23 @@ def test_update_is_sb3s_update(agents):
 
 
 def test_channels_last_layout_changes_features_by_rounding_only(agents):
-    """The extractor reads its maps channels-last (the default); the default layout gives the
-    same features to float rounding."""
-    agent = agents["sb3_contiguous"]
-    extractor = agent.actor.features_extractor
-    assert extractor.memory_format == torch.contiguous_format
-    assert NBVExtractor.memory_format == torch.channels_last
+    """The extractor's conv weights are channels-last (and so are the convs' outputs); in the
+    default layout the features are the same to float rounding."""
+    agent = agents["sb3"]
+    extractor = copy.deepcopy(agent.actor.features_extractor)
+    conv = extractor.enriched[0]
+    assert conv.weight.is_contiguous(memory_format=torch.channels_last)
+    assert not conv.weight.is_contiguous()
     obs = agent.replay_buffer.sample(8).observations
+    obs = {k: v.float() / 255 if v.dtype == torch.uint8 else v for k, v in obs.items()}
     with torch.no_grad():
-        obs = {k: v.float() / 255 if v.dtype == torch.uint8 else v for k, v in obs.items()}
-        contiguous = extractor(obs)
-        extractor.memory_format = torch.channels_last
+        assert conv(obs["enriched"]).is_contiguous(memory_format=torch.channels_last)
         channels_last = extractor(obs)
-        extractor.memory_format = torch.contiguous_format
+        extractor.to(memory_format=torch.contiguous_format)
+        assert conv.weight.is_contiguous()
+        contiguous = extractor(obs)
     assert torch.allclose(contiguous, channels_last, atol=1e-5)
-    assert not torch.equal(contiguous, torch.zeros_like(contiguous))
+    assert contiguous.abs().max() > 1e-3
 
 
 def test_bench_sac_prints_stages_and_ratios(capsys):
