@@ -53,6 +53,14 @@ def test_shipped_suites():
     assert val.methods == pays.methods and all(100000 <= s < 101000 for s in val.seeds)
     views = EvalPlanningConfig(suite="tasks/benchmark/val_views.yaml").resolve()
     assert views.methods == ("random-view", "pomdp-cnabu-view") and views.seeds == val.seeds
+    # the view policy as the paper runs it: chosen on val, reported on the paper's scenes
+    rl_val = EvalPlanningConfig(suite="tasks/benchmark/val_rl_views.yaml").resolve()
+    rl_test = EvalPlanningConfig(suite="tasks/benchmark/views_25.yaml").resolve()
+    assert rl_val.seeds[:6] == val.seeds and len(rl_val.seeds) == 14
+    assert list(rl_test.seeds) == list(paper.seeds) and (rl_test.trials, rl_test.budget) == (3, 40)
+    assert rl_test.methods == ("random-view", "pomdp-cnabu-view", "rl-cnabu-view")
+    for suite in (rl_val, rl_test):
+        assert suite.episode.repeats.policy_samples == 0 and "rl-cnabu-view" in suite.methods
 
 
 def test_paper_values_transcribe_tables_one_and_two():
