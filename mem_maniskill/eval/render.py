@@ -18,6 +18,7 @@ from mem_maniskill.eval.aggregate import (
     is_analysis,
     mean_curves,
 )
+from mem_maniskill.planning.loop import get_method
 
 FIGURE = "miou_curves.png"
 """The page's figure, in the folder NAME/ beside NAME.md."""
@@ -140,13 +141,22 @@ def _timing_table(t: Tables, paper: dict[str, PaperRow]) -> str:
     return _table(head, rows)
 
 
+def _one_trial(s: Summaries) -> str:
+    """The note on the methods that ran one trial (no random choices), if the suite has any."""
+    single = [m for m in s.methods if not get_method(m).seeded]
+    if s.trials == 1 or not single:
+        return ""
+    return f" ({', '.join(single)}: one trial, its episodes make no random choices)"
+
+
 def markdown(s: Summaries, t: Tables, paper: dict[str, PaperRow]) -> str:
     """The results page NAME.md of summaries `s` (tables `t`), the paper's values beside."""
     b = s.bootstrap
     md = [
         f"# Results: {s.name}\n",
-        f"Suite `{s.suite}`: {len(s.seeds)} scenes x {s.trials} trials x {s.budget} actions; "
-        f"{len(s.episodes)} of {s.total} episodes finished. Written by `mem report`; "
+        f"Suite `{s.suite}`: {len(s.seeds)} scenes x {s.trials} trials x {s.budget} actions"
+        f"{_one_trial(s)}; {len(s.episodes)} of {s.total} episodes finished. Written by "
+        "`mem report`; "
         f"`mem report --summaries docs/results/{s.name}.json` rewrites it from its summaries "
         f"({s.name}.json).\n",
         provenance_line(s.provenance),

@@ -108,12 +108,14 @@ class Suite:
             _check_hard(self.seeds, hardness_cache)
 
     def episodes(self) -> list[EpisodeKey]:
-        """All episodes, trial by trial and scene by scene (a partial run has whole scenes)."""
+        """All episodes, trial by trial and scene by scene (a partial run has whole scenes);
+        a method without random choices (`Method.seeded`) runs trial 0 only."""
         return [
             EpisodeKey(m, s, t)
             for t in range(self.trials)
             for s in self.seeds
             for m in self.methods
+            if t == 0 or get_method(m).seeded
         ]
 
     def weights(self, method: str) -> dict[str, str]:

@@ -86,6 +86,13 @@ class Method:
     pre-push belief moved by the sim's true object motions (`post_push_belief="oracle"`),
     whatever the episode config says. It bounds what a perfect push model would give."""
 
+    @property
+    def seeded(self) -> bool:
+        """Whether its episodes make random choices (`episode_seed`: random views, sampled
+        pushes, a view policy's samples). The POMDP view ranking makes none: its trials of a
+        scene are one and the same episode, so a suite runs one."""
+        return not (self.views == "pomdp" and self.pushes == "none")
+
 
 METHODS: dict[str, Method] = {
     m.name: m

@@ -1,7 +1,8 @@
 # The paper's benchmark (Table II, Table I, Fig. 4): every method row of the registry on the
-# first 25 hard test-split scenes, 3 trials each, 40 actions, the paper's constants.
+# first 25 hard test-split scenes, 3 trials each (POMDP-CNABU-View one: it makes no random
+# choice), 40 actions, the paper's constants.
 #   mem eval-planning --suite tasks/benchmark/paper.yaml --out runs/paper [--ray auto]
-# About 1,000 episodes x 40 actions: a night on 2 CPU cores, minutes on a cluster.
+# 625 episodes x 40 actions: a night on 2 CPU cores, minutes on a cluster.
 # Keys: methods, seeds ('A-B', 'A,B' or a list), trials, budget, hard_scenes, episode
 # (EpisodeConfig fields). The RL rows' training constants (N_hist, theta_sem, theta_occ,
 # gamma_p, gamma_e, theta_p, theta_e, w1, w2) belong to their training, not to this file.

@@ -1,4 +1,5 @@
-# The view planners on the paper suite's 25 hard test scenes, 3 trials, 40 actions:
+# The view planners on the paper suite's 25 hard test scenes, 3 trials (POMDP-CNABU-View one:
+# it makes no random choice), 40 actions:
 # RL-CNABU-View as the paper runs it (the policy's own view every step, no repeat
 # avoidance) against Random-View and POMDP-CNABU-View, at steps 10, 20 and 40. For a policy
 # chosen on tasks/benchmark/val_rl_views.yaml, e.g.

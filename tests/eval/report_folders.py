@@ -66,10 +66,11 @@ def pushing(seed_index: int, trial: int) -> list[StepRecord]:
 
 
 def tiny_folder(out: Path) -> Path:
-    """`SUITE` with all its episodes: 2 methods x 3 scenes x 2 trials x 12 actions."""
+    """`SUITE` with all its episodes: 3 scenes x 12 actions, 2 trials of the pushing method
+    and one of the view ranking (it makes no random choices)."""
     episodes = {}
     for i, seed in enumerate(SEEDS):
+        episodes[EpisodeKey("pomdp-cnabu-view", seed, 0)] = view_only(i, 0)
         for trial in range(2):
-            episodes[EpisodeKey("pomdp-cnabu-view", seed, trial)] = view_only(i, trial)
-            episodes[EpisodeKey("pomdp-cnabu-push", seed, trial)] = pushing(i, trial)
+            episodes[EpisodeKey("pomdp-cnabu-push", seed, trial)] = pushing(i, 0)
     return write_folder(out, SUITE, episodes)

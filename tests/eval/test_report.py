@@ -23,7 +23,8 @@ PROVENANCE = {
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
-    """A results folder (2 methods x 3 scenes x 2 trials x 12 actions) and its page."""
+    """A results folder (2 methods x 3 scenes x 2 trials x 12 actions, one trial of the view
+    ranking) and its page."""
     out = tiny_folder(tmp_path_factory.mktemp("tiny") / "runs")
     docs = out.parent / "docs"
     main(["report", "--out", str(out), "--docs", str(docs)])
@@ -36,7 +37,8 @@ def test_page_summaries_and_figure(tiny):
     assert (docs / "tiny" / "miou_curves.png").stat().st_size > 5000
     assert "(tiny/miou_curves.png)" in md
     assert "Run: provenance not recorded" in md
-    assert "12 of 12 episodes finished" in md
+    assert "9 of 9 episodes finished" in md  # one trial of the view ranking
+    assert "(pomdp-cnabu-view: one trial, its episodes make no random choices)" in md
     # the paper's value beside ours, the maps after 10 of 12 actions
     assert "| pomdp-cnabu-view | " in md and "0.862 ± 0.001" in md and "Sem. @10" in md
     s = read_summaries(docs / "tiny.json")
@@ -68,7 +70,7 @@ def test_tables_of_the_tiny_folder(tiny, tmp_path):
     t = report(out, tmp_path)
     view, push = t["methods"]["pomdp-cnabu-view"], t["methods"]["pomdp-cnabu-push"]
     assert list(t["methods"]) == list(SUITE.methods)  # the suite's order
-    assert (view["episodes"], view["scenes"], push["num_pushes"]["mean"]) == (6, 3, 1.0)
+    assert (view["episodes"], view["scenes"], push["num_pushes"]["mean"]) == (3, 3, 1.0)
     assert push["collision_pct"]["mean"] == 100.0 and t["marks"] == [10]
     # paired by scene: +0.05 on two scenes, -0.03 on the third
     sem = t["paired"]["pomdp-cnabu-push"]["sem_miou"]
@@ -94,7 +96,7 @@ def test_provenance_is_shown_when_recorded(tiny, tmp_path):
     assert "`mem eval-planning --suite s.yaml`" in line
     assert "resumed 2 time(s), at commit(s) `4567def`." in line  # the commits besides the first
     assert f"Weights (sha256): `cnabu_obs.pt` {'ab' * 32}." in md
-    assert "1 of 12 episodes finished" in md
+    assert "1 of 9 episodes finished" in md
     (folder / "provenance.json").write_text(
         json.dumps({**PROVENANCE, "commit": None, "dirty": None})
     )

@@ -45,7 +45,11 @@ def test_shipped_suites():
         "random-view", "pomdp-cnabu-view", "pomdp-cnabu-push", "pomdp-cnabu-informed",
     )  # fmt: skip
     assert (len(quick.seeds), quick.trials, quick.budget) == (6, 1, 20)
-    assert len(quick.episodes()) == 24 and len(paper.episodes()) == 3 * 25 * len(paper.methods)
+    assert len(quick.episodes()) == 24
+    # 3 trials of every method but POMDP-CNABU-View, whose trials would be one episode
+    assert len(paper.episodes()) == 25 * (3 * (len(paper.methods) - 1) + 1)
+    assert {k.trial for k in paper.episodes() if k.method == "pomdp-cnabu-view"} == {0}
+    assert {k.trial for k in paper.episodes() if k.method == "pomdp-cnabu-push"} == {0, 1, 2}
     pays = EvalPlanningConfig(suite="tasks/benchmark/informed_25.yaml").resolve()
     assert list(pays.seeds) == list(paper.seeds) and (pays.trials, pays.budget) == (1, 40)
     assert pays.methods == ("pomdp-cnabu-view", "pomdp-cnabu-informed") and pays.hard_scenes
@@ -59,6 +63,7 @@ def test_shipped_suites():
     assert rl_val.seeds[:6] == val.seeds and len(rl_val.seeds) == 14
     assert list(rl_test.seeds) == list(paper.seeds) and (rl_test.trials, rl_test.budget) == (3, 40)
     assert rl_test.methods == ("random-view", "pomdp-cnabu-view", "rl-cnabu-view")
+    assert len(rl_test.episodes()) == 25 * (3 + 1 + 3)
     for suite in (rl_val, rl_test):
         assert suite.episode.repeats.policy_samples == 0 and "rl-cnabu-view" in suite.methods
 

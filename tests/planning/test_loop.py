@@ -76,6 +76,20 @@ def test_each_method_runs_a_few_steps(shelf_env, nbv_policy, method):
     assert log.steps[-1].sem_miou > 0.1
 
 
+def _untimed(step: StepRecord) -> StepRecord:
+    return replace(step, view_selection_s=0.0, push_selection_s=None, iteration_s=0.0)
+
+
+def test_only_seeded_methods_depend_on_the_trial(shelf_env):
+    """The POMDP view ranking makes no random choice: trial 1 of a scene is trial 0's
+    episode (so suites run it once, `Method.seeded`); random views differ by trial."""
+    assert [m for m, spec in METHODS.items() if not spec.seeded] == ["pomdp-cnabu-view"]
+    for method, same in (("pomdp-cnabu-view", True), ("random-view", False)):
+        logs = [scored_episode(SEED, method, 2, _fast(), shelf_env, trial=t) for t in (0, 1)]
+        steps = [[_untimed(s) for s in log.steps] for log in logs]
+        assert (steps[0] == steps[1]) == same, method
+
+
 def _unchanged(before: Belief, after: Belief) -> float:
     """The fraction of columns whose Beta and Dirichlet parameters are exactly as before."""
     same = (after.alpha == before.alpha).all(-1) & (after.lam == before.lam).all(1)
