@@ -112,7 +112,8 @@ def _open3d_ms(
     return _frame_ms({"open3d": run}, len(frames), repeats, start)["open3d"]
 
 
-def _sync(device: str) -> None:
+def sync_device(device: str) -> None:
+    """Wait for the queued GPU work on `device` (nothing on the CPU): timings end there."""
     if device.startswith("cuda"):
         torch.cuda.synchronize()
 
@@ -143,7 +144,7 @@ def _synced(run, device: str, threads: int | None = None):
         if threads is not None:
             torch.set_num_threads(threads)
         run(i)
-        _sync(device)
+        sync_device(device)
 
     return timed
 
@@ -453,11 +454,11 @@ class StageClock:
 
 def _timed_steps(env, actions: list) -> float:
     device = str(env.unwrapped.device)
-    _sync(device)
+    sync_device(device)
     t = time.perf_counter()
     for a in actions:
         env.step(a)
-    _sync(device)
+    sync_device(device)
     return time.perf_counter() - t
 
 

@@ -8,9 +8,10 @@ them), in alternating rounds:
   PyTorch extractor would run it (the reference);
 - `sb3`: the same update with the extractor as it is (channels-last, in-place activations);
 - `nbv`: `NBVSAC.train` (channels-last, the critics' extractor outside the actor's backward).
-The table gives `nbv`'s stages (`SAC_STAGES`, timed by `StageClock`); `equivalence` is the
-largest parameter difference between `sb3` and `nbv` after updates on the same batches and
-noise (it should be 0: the cut discards only gradients nobody reads).
+The table gives `nbv`'s stages (`SAC_STAGES`, timed by `StageClock`);
+`max_parameter_difference` is the largest between `nbv` and `sb3` after updates on the same
+batches and noise (0: the cut discards only gradients nobody reads), and between `sb3` and
+`sb3_contiguous` (float rounding of the layout).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.logger import configure
 
-from mem_maniskill.eval.bench import StageClock, _sync
+from mem_maniskill.eval.bench import StageClock, sync_device
 from mem_maniskill.rl.policy import untrained_sac
 from mem_maniskill.rl.sac import NBVSAC
 
@@ -79,10 +80,10 @@ def _update(agent: NBVSAC, variant: str, steps: int, seed: int) -> None:
 
 
 def _timed(agent: NBVSAC, variant: str, steps: int, seed: int, device: str) -> float:
-    _sync(device)
+    sync_device(device)
     t = time.perf_counter()
     _update(agent, variant, steps, seed)
-    _sync(device)
+    sync_device(device)
     return time.perf_counter() - t
 
 
