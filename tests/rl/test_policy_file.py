@@ -17,8 +17,8 @@ from mem_maniskill.rl.policy import NBVPolicy, load_sac, read_policy, save_polic
 
 SHIPPED_ACTIONS = {
     # Deterministic actions on the prior belief's observation, measured with the agents as
-    # Stable-Baselines3 saved them when trained (`SAC.load`).
-    "nbv_sac.zip": [-0.382066, 0.705930, -0.193954, 0.287674, 0.464048, -0.566463],
+    # they were trained (`SAC.load` of Stable-Baselines3's save; `mem train-nbv`'s checkpoint).
+    "nbv_sac.zip": [-0.949097, -0.460017, -0.972288, -0.120101, 0.949755, 0.956229],
     "nbv_sac_privileged.zip": [-0.993963, -0.152139, -0.755516, -0.492168, 0.896386, 0.860955],
 }
 
