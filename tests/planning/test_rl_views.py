@@ -1,4 +1,4 @@
-"""The RL view proposer's test-time repeat avoidance, with the shipped policy on a belief."""
+"""The RL view proposer's test-time repeat avoidance, with a policy file on a belief."""
 
 import pytest
 import torch
@@ -29,12 +29,19 @@ def test_a_repeat_is_near_in_position_and_direction():
         RepeatAvoidance(angle_deg=0).validate("repeats.")
 
 
-def test_the_policy_leaves_a_view_it_has_executed():
+def test_the_policy_leaves_a_view_it_has_executed(tmp_path):
+    """With repeat avoidance a policy whose own view repeats an executed one takes the first
+    of its draws that does not (an untrained policy: its distribution is wide); without it,
+    or when every draw repeats (the shipped policy with a rule that makes every view a
+    repeat), the policy's own view."""
     from mem_maniskill.planning.rl_views import RLViews
+    from mem_maniskill.rl.policy import save_policy, untrained_sac
 
+    wide = tmp_path / "untrained.zip"
+    save_policy(untrained_sac(10, seed=0), wide)
     belief = Belief.prior(GRID, NUM_CLASSES)
-    plain = RLViews(SHELF, GRID, DEFAULT_POLICY, repeats=RepeatAvoidance(policy_samples=0))
-    avoid = RLViews(SHELF, GRID, DEFAULT_POLICY)  # the default: 32 draws
+    plain = RLViews(SHELF, GRID, wide, repeats=RepeatAvoidance(policy_samples=0))
+    avoid = RLViews(SHELF, GRID, wide)  # the default: 32 draws
     first = plain.view_for(belief)
     assert all(torch.equal(a, b) for a, b in zip(first, avoid.view_for(belief)))  # nothing seen
     for proposer in (plain, avoid):
@@ -44,6 +51,11 @@ def test_the_policy_leaves_a_view_it_has_executed():
     assert rule.repeats(again[0][None], again[1][None], plain.executed).all()  # the same view
     moved = avoid.view_for(belief)
     assert not rule.repeats(moved[0][None], moved[1][None], avoid.executed).any()
+    everything = RepeatAvoidance(distance_m=10.0, angle_deg=180.0)
+    shipped = RLViews(SHELF, GRID, DEFAULT_POLICY, repeats=everything)
+    own = shipped.view_for(belief)
+    shipped.executed.append(ViewCandidate(*own))
+    assert all(torch.equal(a, b) for a, b in zip(own, shipped.view_for(belief)))
 
 
 def test_the_draws_of_a_step_are_seeded_by_the_episode_and_the_step():
