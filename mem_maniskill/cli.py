@@ -148,6 +148,7 @@ def demo(cfg: DemoConfig) -> None:
 
 def bench(cfg: BenchConfig) -> None:
     from mem_maniskill.eval import bench as b
+    from mem_maniskill.eval.bench_sac import bench_sac
 
     jobs = {
         "fusion": b.bench_fusion,
@@ -155,13 +156,9 @@ def bench(cfg: BenchConfig) -> None:
         "vig": b.bench_vig,
         "plan": b.bench_plan,
         "nbv-env": b.bench_nbv_env,
+        "sac": lambda c: bench_sac(c.frames, c.device, c.threads, c.seed),
     }
-    if cfg.what == "sac":
-        from mem_maniskill.eval.bench_sac import bench_sac
-
-        result = bench_sac(cfg.frames, cfg.device, cfg.threads, cfg.seed)
-    else:
-        result = jobs[cfg.what](cfg)
+    result = jobs[cfg.what](cfg)
     print(json.dumps(result, indent=1))
 
 

@@ -11,7 +11,8 @@ them), in alternating rounds:
 The table gives `nbv`'s stages (`SAC_STAGES`, timed by `StageClock`);
 `max_parameter_difference` is the largest between `nbv` and `sb3` after updates on the same
 batches and noise (0: the cut discards only gradients nobody reads), and between `sb3` and
-`sb3_contiguous` (float rounding of the layout).
+`sb3_contiguous` (the layouts' float rounding, which Adam's normalised step can make up to
+the learning rate per update on a parameter whose gradient is near 0).
 """
 
 from __future__ import annotations
@@ -53,22 +54,14 @@ def _agent(variant: str, transitions: int, batch_size: int, device: str) -> NBVS
             for m in net.features_extractor.modules():
                 if isinstance(m, torch.nn.LeakyReLU):
                     m.inplace = False
-    rng = np.random.default_rng(0)
+    space, rng = agent.observation_space, np.random.default_rng(0)
+    space.seed(0)
     for _ in range(transitions):
-        obs, next_obs = (
-            {k: _draw(rng, s)[None] for k, s in agent.observation_space.spaces.items()}
-            for _ in range(2)
-        )
+        obs, next_obs = ({k: v[None] for k, v in space.sample().items()} for _ in range(2))
         action = rng.uniform(-1, 1, (1, 6)).astype(np.float32)
         agent.replay_buffer.add(obs, next_obs, action, rng.normal(size=1), np.zeros(1), [{}])
     agent._current_progress_remaining = 1.0
     return agent
-
-
-def _draw(rng: np.random.Generator, space) -> np.ndarray:
-    if space.dtype == np.uint8:
-        return rng.integers(0, 256, space.shape, dtype=np.uint8)
-    return rng.uniform(space.low, space.high).astype(space.dtype)
 
 
 def _update(agent: NBVSAC, variant: str, steps: int, seed: int) -> None:

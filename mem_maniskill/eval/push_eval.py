@@ -60,8 +60,9 @@ from mem_maniskill.mapping.push_prior import rigid_push
 from mem_maniskill.mapping.swept import SweptVolume
 
 ROWS = ("prior", "rigid", "push_model", "gated", "rollout")
+"""The rows of every evaluation."""
 PRIVILEGED_ROWS = ("oracle", "oracle_motions")
-"""The rows of every evaluation (live runs add the privileged `oracle` and `oracle_motions`)."""
+"""The rows live runs add: analysis bounds that read the objects' true motions."""
 
 
 @dataclass

@@ -43,17 +43,17 @@ SEEDS = [200013, 200018, 200020]
 SUITE = Suite("tiny", ("pomdp-cnabu-view", "pomdp-cnabu-push"), SEEDS, trials=2, budget=BUDGET)
 
 
-def view_only(seed_index: int, trial: int) -> list[StepRecord]:
+def view_only(seed_index: int) -> list[StepRecord]:
     """A view-only episode whose map improves every step."""
-    base = 0.3 + 0.05 * seed_index + 0.01 * trial
+    base = 0.3 + 0.05 * seed_index
     return [step(k, "view", base + 0.02 * k, 0.6 + 0.01 * k) for k in range(1, BUDGET + 1)]
 
 
-def pushing(seed_index: int, trial: int) -> list[StepRecord]:
+def pushing(seed_index: int) -> list[StepRecord]:
     """The view-only episode with a push at step 4 that costs 0.1 sem. mIoU at once and
     recovers to +0.04 (over the step before it) three views later; better at the end on
     the first two scenes, worse on the third."""
-    steps = view_only(seed_index, trial)
+    steps = view_only(seed_index)
     before = steps[2].sem_miou
     sems = {4: before - 0.1, 5: before - 0.05, 6: before, 7: before + 0.04}
     final = 0.05 if seed_index < 2 else -0.03
@@ -70,7 +70,7 @@ def tiny_folder(out: Path) -> Path:
     and one of the view ranking (it makes no random choices)."""
     episodes = {}
     for i, seed in enumerate(SEEDS):
-        episodes[EpisodeKey("pomdp-cnabu-view", seed, 0)] = view_only(i, 0)
+        episodes[EpisodeKey("pomdp-cnabu-view", seed, 0)] = view_only(i)
         for trial in range(2):
-            episodes[EpisodeKey("pomdp-cnabu-push", seed, trial)] = pushing(i, 0)
+            episodes[EpisodeKey("pomdp-cnabu-push", seed, trial)] = pushing(i)
     return write_folder(out, SUITE, episodes)

@@ -66,16 +66,21 @@ def test_channels_last_layout_changes_features_by_rounding_only(agents):
 
 
 def test_bench_sac_prints_stages_and_ratios(capsys):
-    """A small `mem bench sac` (batch 32): the stage table sums to the update, each variant
-    has a time and a ratio, and the cut leaves the parameters equal."""
+    """A small `mem bench sac` (batch 32): the named stages hold nearly all of the update
+    (what none of them timed is 'other'), each variant has a time and a ratio, and the cut
+    leaves the parameters equal."""
     out = bench_sac(updates=5, batch_size=32, seed=1)
-    assert set(out["stage_ms"]) == set(SAC_STAGES) | {"other"}
-    assert all(out["stage_ms"][s] > 0 for s in ("actor forward", "critic step", "actor step"))
+    stages = out["stage_ms"]
+    assert set(stages) == set(SAC_STAGES) | {"other"}
+    assert all(stages[s] > 0 for s in ("actor forward", "critic step", "actor step"))
+    assert -1.0 < stages["other"] < 0.2 * sum(stages.values())  # measured 1.5-2.5 %
     assert set(out["ms_per_update"]) == set(VARIANTS)
     assert out["ratio_vs_sb3_contiguous"]["sb3_contiguous"] == 1.0
     assert all(np.isfinite(r) and r > 0 for r in out["ratio_vs_sb3_contiguous"].values())
     assert out["max_parameter_difference"]["nbv_vs_sb3"] == 0.0
-    assert out["max_parameter_difference"]["sb3_vs_sb3_contiguous"] < 1e-4
+    # the layouts round differently; Adam's normalised step can turn that into up to
+    # lr (3e-4) per step on a parameter whose gradient is near 0: two updates, 2 x 2 lr
+    assert out["max_parameter_difference"]["sb3_vs_sb3_contiguous"] < 4 * 3e-4
     text = capsys.readouterr().out
     assert text.startswith("SAC update (NBV agent, batch 32)")
     assert sac_table(out) in text and "critic step" in text
