@@ -19,7 +19,7 @@ SHIPPED_ACTIONS = {
     # Deterministic actions on the prior belief's observation, measured with the agents as
     # they were trained (`SAC.load` of Stable-Baselines3's save; `mem train-nbv`'s checkpoint).
     "nbv_sac.zip": [-0.949097, -0.460017, -0.972288, -0.120101, 0.949755, 0.956229],
-    "nbv_sac_privileged.zip": [-0.993963, -0.152139, -0.755516, -0.492168, 0.896386, 0.860955],
+    "nbv_sac_privileged.zip": [-0.600968, 0.336007, 0.945044, 0.204436, 0.715023, 0.633018],
 }
 
 
