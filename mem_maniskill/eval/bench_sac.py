@@ -112,6 +112,8 @@ def max_parameter_difference(a: NBVSAC, b: NBVSAC) -> float:
 
 ROUND = 5
 """Updates per timing round; the variants take turns round by round."""
+EQUIVALENCE_UPDATES = 2
+"""Updates on the same batches and noise before the parameters are compared (and warm-up)."""
 
 
 def bench_sac(
@@ -124,12 +126,12 @@ def bench_sac(
     """Ms per update of the three variants (`VARIANTS`) over `updates` updates each (rounds
     of `ROUND`, alternating) with `batch_size` (the paper's 256) on `device`; `nbv`'s stage table;
     the ratios to the reference; how far `nbv` is from `sb3` (the cut) and `sb3` from
-    `sb3_contiguous` (the layout) after the same two updates."""
+    `sb3_contiguous` (the layout) after the same `EQUIVALENCE_UPDATES` updates."""
     if threads is not None:
         torch.set_num_threads(threads)
     agents = {v: _agent(v, max(1000, batch_size), batch_size, device) for v in VARIANTS}
     for v, agent in agents.items():  # warm-up, and the same batches for the equivalence
-        _update(agent, v, 2, seed)
+        _update(agent, v, EQUIVALENCE_UPDATES, seed)
     cut = max_parameter_difference(agents["sb3"], agents["nbv"])
     layout = max_parameter_difference(agents["sb3_contiguous"], agents["sb3"])
     rounds = max(1, updates // ROUND)

@@ -10,6 +10,7 @@ import pytest
 import torch
 
 from mem_maniskill.eval.bench_sac import (
+    EQUIVALENCE_UPDATES,
     SAC_STAGES,
     VARIANTS,
     _agent,
@@ -79,8 +80,9 @@ def test_bench_sac_prints_stages_and_ratios(capsys):
     assert all(np.isfinite(r) and r > 0 for r in out["ratio_vs_sb3_contiguous"].values())
     assert out["max_parameter_difference"]["nbv_vs_sb3"] == 0.0
     # the layouts round differently; Adam's normalised step can turn that into up to
-    # lr (3e-4) per step on a parameter whose gradient is near 0: two updates, 2 x 2 lr
-    assert out["max_parameter_difference"]["sb3_vs_sb3_contiguous"] < 4 * 3e-4
+    # lr (3e-4) per step on a parameter whose gradient is near 0, in each of the two agents
+    bound = 2 * EQUIVALENCE_UPDATES * 3e-4
+    assert out["max_parameter_difference"]["sb3_vs_sb3_contiguous"] < bound
     text = capsys.readouterr().out
     assert text.startswith("SAC update (NBV agent, batch 32)")
     assert sac_table(out) in text and "critic step" in text
