@@ -15,7 +15,7 @@ import json
 import math
 import random
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Literal
 
@@ -37,7 +37,7 @@ from mem_maniskill.cnabu.inference import (
 )
 from mem_maniskill.cnabu.losses import beta_loss, dirichlet_loss
 from mem_maniskill.cnabu.networks import NetConfig, ObservationCNABU, PushCNABU, push_maps
-from mem_maniskill.fileio import output_lock
+from mem_maniskill.fileio import output_lock, write_json_atomic
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import Evidence, update
 from mem_maniskill.mapping.ground_truth import GroundTruth
@@ -531,85 +531,112 @@ def _resume_checkpoint(cfg: TrainConfig, out: Path) -> dict | None:
     return None
 
 
+@dataclass
+class _Run:
+    """One training run: its task, optimizer and rng, and where it stands (the epochs' rows,
+    the best selection score so far, the next epoch, the epochs without improvement)."""
+
+    cfg: TrainConfig
+    out: Path
+    task: ObsTask | PushTask
+    opt: torch.optim.Optimizer
+    rng: random.Random
+    history: list[dict] = field(default_factory=list)
+    best: float = math.inf
+    epoch0: int = 0
+    stale: int = 0
+
+    def start(self, resume: dict | None, init: dict | None, num_classes: int) -> None:
+        """The state of model, optimizer and rng from a resume checkpoint, or initial weights."""
+        model, grid = self.task.model, self.task.grid
+        if resume is not None:
+            check_checkpoint(resume, self.out / "last.pt", grid, num_classes)
+            model.load_state_dict(resume["model"])
+            self.opt.load_state_dict(resume["optimizer"])
+            self.history, self.best = resume["history"], resume["best_val"]
+            self.epoch0, self.stale = resume["epoch"] + 1, resume["stale"]
+            _set_rng_state(self.rng, resume)
+        elif init is not None:
+            check_checkpoint(init, self.cfg.init, grid, num_classes)
+            model.load_state_dict(init["model"])
+
+    def epoch(self, epoch: int) -> dict:
+        """One epoch of training and validation; its row (losses, KL weight, metrics)."""
+        cfg, task = self.cfg, self.task
+        ramp = min(1.0, epoch / cfg.anneal_epochs) if cfg.anneal_epochs > 0 else 1.0
+        kl = cfg.kl_weight * ramp
+        losses = []
+        bar = tqdm(task.batches(self.rng), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
+        task.model.train()
+        for batch in bar:
+            losses.append(task.loss(batch, kl, self.rng, self.opt))
+            bar.set_postfix(loss=f"{losses[-1]:.3f}")
+        task.model.eval()
+        with torch.no_grad():
+            # At the final KL weight, so that validation losses compare across epochs.
+            val = [task.loss(b, cfg.kl_weight) for b in task.val_batches()]
+        return {
+            "epoch": epoch + 1,
+            "train_loss": sum(losses) / len(losses),
+            "val_loss": sum(val) / len(val),
+            "kl": kl,
+            **task.metrics(),
+        }
+
+    def record(self, epoch: int, row: dict) -> bool:
+        """Rank the epoch's row by `select` (lower is better: the loss, or the negated mIoU)
+        and save the run atomically: last.pt, best.pt when it improved, history.json."""
+        self.history.append(row)
+        score = _selection_score(self.cfg.select, row["val_loss"], row, self.task.model_key)
+        improved = score < self.best
+        self.best, self.stale = (score, 0) if improved else (self.best, self.stale + 1)
+        extra = {
+            "optimizer": self.opt.state_dict(),
+            "epoch": epoch,
+            "history": self.history,
+            "best_val": self.best,  # of `select`: the loss, or minus the mIoU or gain
+            "stale": self.stale,
+            "train_config": _jsonable(self.cfg),
+            "rng": _rng_state(self.rng),
+            "torch_rng": torch.get_rng_state(),
+        }
+        task = self.task
+        save_checkpoint(self.out / "last.pt", task.kind, task.model, task.grid, extra)
+        if improved:
+            save_checkpoint(self.out / "best.pt", task.kind, task.model, task.grid, extra)
+        write_json_atomic(self.out / "history.json", self.history)
+        return improved
+
+
 def _train(cfg: TrainConfig, out: Path, resume: dict | None, init: dict | None) -> dict:
     """The training loop of `train`, from a resume checkpoint or initial weights if given."""
     from torch.utils.tensorboard import SummaryWriter
 
     torch.set_num_threads(cfg.threads)
     torch.manual_seed(cfg.seed)
-    rng = random.Random(cfg.seed)
     train_set, val_set = SceneDataset(cfg.data), SceneDataset(cfg.val)
     if val_set.grid != train_set.grid or val_set.num_classes != train_set.num_classes:
         raise ValueError(f"val data {cfg.val}: grid/classes differ from training data {cfg.data}")
     task = (ObsTask if cfg.model == "obs" else PushTask)(cfg, train_set, val_set)
-    model, grid = task.model, task.grid
-    opt = torch.optim.AdamW(model.parameters(), lr=cfg.lr, weight_decay=1e-4)
-    history: list[dict] = []
-    best, epoch0, stale = math.inf, 0, 0
-    if resume is not None:
-        check_checkpoint(resume, out / "last.pt", grid, train_set.num_classes)
-        model.load_state_dict(resume["model"])
-        opt.load_state_dict(resume["optimizer"])
-        history, best = resume["history"], resume["best_val"]
-        epoch0, stale = resume["epoch"] + 1, resume["stale"]
-        _set_rng_state(rng, resume)
-    elif init is not None:
-        check_checkpoint(init, cfg.init, grid, train_set.num_classes)
-        model.load_state_dict(init["model"])
+    opt = torch.optim.AdamW(task.model.parameters(), lr=cfg.lr, weight_decay=1e-4)
+    run = _Run(cfg, out, task, opt, random.Random(cfg.seed))
+    run.start(resume, init, train_set.num_classes)
     writer = SummaryWriter(str(out / "tb"))
     start_time = time.time()
-    for epoch in range(epoch0, cfg.epochs):
-        ramp = min(1.0, epoch / cfg.anneal_epochs) if cfg.anneal_epochs > 0 else 1.0
-        kl = cfg.kl_weight * ramp
-        losses = []
-        bar = tqdm(task.batches(rng), desc=f"epoch {epoch + 1}/{cfg.epochs}", unit="batch")
-        model.train()
-        for batch in bar:
-            losses.append(task.loss(batch, kl, rng, opt))
-            bar.set_postfix(loss=f"{losses[-1]:.3f}")
-        model.eval()
-        with torch.no_grad():
-            # At the final KL weight, so that validation losses compare across epochs.
-            val = [task.loss(b, cfg.kl_weight) for b in task.val_batches()]
-        metrics = task.metrics()
-        val_loss = sum(val) / len(val)
-        row = {
-            "epoch": epoch + 1,
-            "train_loss": sum(losses) / len(losses),
-            "val_loss": val_loss,
-            "kl": kl,
-            "seconds": round(time.time() - start_time, 1),
-            **metrics,
-        }
-        history.append(row)
+    for epoch in range(run.epoch0, cfg.epochs):
+        row = run.epoch(epoch)
+        row["seconds"] = round(time.time() - start_time, 1)
+        run.record(epoch, row)
         for k, v in row.items():
             if k != "epoch":
                 writer.add_scalar(k, v, epoch + 1)
-        # Lower is better: the loss, or the negated mIoU.
-        score = _selection_score(cfg.select, val_loss, metrics, task.model_key)
-        improved = score < best
-        best, stale = (score, 0) if improved else (best, stale + 1)
-        extra = {
-            "optimizer": opt.state_dict(),
-            "epoch": epoch,
-            "history": history,
-            "best_val": best,  # of `select`: the loss, or minus the mIoU or gain
-            "stale": stale,
-            "train_config": _jsonable(cfg),
-            "rng": _rng_state(rng),
-            "torch_rng": torch.get_rng_state(),
-        }
-        save_checkpoint(out / "last.pt", task.kind, model, grid, extra)
-        if improved:
-            save_checkpoint(out / "best.pt", task.kind, model, grid, extra)
-        (out / "history.json").write_text(json.dumps(history, indent=1))
         print(json.dumps(row))
-        if stale >= cfg.patience:
+        if run.stale >= cfg.patience:
             print(f"early stop: no better {cfg.select} for {cfg.patience} epochs")
             break
     writer.close()
     slim_checkpoint(out / "best.pt", out / "weights.pt")
-    return {"history": history, "best_val": best, "out": str(out)}
+    return {"history": run.history, "best_val": run.best, "out": str(out)}
 
 
 def _jsonable(cfg: TrainConfig) -> dict:

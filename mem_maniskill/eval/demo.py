@@ -12,8 +12,13 @@ import imageio.v2 as imageio
 import numpy as np
 from tqdm import tqdm
 
-from mem_maniskill.cnabu.inference import ClassicalUpdater, load_observation_updater
+from mem_maniskill.cnabu.inference import (
+    ClassicalUpdater,
+    CNABUUpdater,
+    load_observation_updater,
+)
 from mem_maniskill.envs.catalogue import NUM_CLASSES
+from mem_maniskill.envs.motion import ArmMove
 from mem_maniskill.envs.shelf_env import make_shelf_env
 from mem_maniskill.eval.visualize import (
     belief_image,
@@ -27,6 +32,7 @@ from mem_maniskill.geometry.views import view_sequence
 from mem_maniskill.mapping.belief import Belief
 from mem_maniskill.mapping.fusion import FusionConfig
 from mem_maniskill.mapping.grid import GridSpec
+from mem_maniskill.mapping.ground_truth import GroundTruth
 from mem_maniskill.mapping.metrics import map_metrics
 from mem_maniskill.planning.loop import view_update
 
@@ -59,6 +65,44 @@ class DemoConfig:
     """Torch device of the map."""
 
 
+def _updater(cfg: DemoConfig, interior_min) -> ClassicalUpdater | CNABUUpdater:
+    """The belief update the config names (the CNABU on the grid it was trained for)."""
+    if cfg.updater == "cnabu":
+        return load_observation_updater(cfg.weights, cfg.device)
+    return ClassicalUpdater(GridSpec.preset(cfg.grid, interior_min))
+
+
+def _step_row(
+    step: int, move: ArmMove, position, target, metrics: dict[str, float], seconds: float
+) -> dict:
+    """One view's line of metrics.json."""
+    return {
+        "step": step + 1,
+        "feasible": move.feasible,
+        "reason": move.reason,
+        "position": [round(float(v), 4) for v in position],
+        "target": [round(float(v), 4) for v in target],
+        **{k: round(v, 5) for k, v in metrics.items()},
+        "seconds": round(seconds, 3),
+    }
+
+
+def _write_maps(out: Path, belief: Belief, gt: GroundTruth, grid: GridSpec) -> None:
+    """The final belief and ground truth (npz) and their pictures (PNG)."""
+    belief.save_npz(out / "belief.npz", grid)
+    gt.save_npz(out / "gt.npz", grid)
+    imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
+    imageio.imwrite(
+        out / "belief_uncertainty.png",
+        upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320),
+    )
+    occ_u = belief.occupancy_uncertainty()[0].mean(dim=-1)
+    imageio.imwrite(
+        out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320)
+    )
+    imageio.imwrite(out / "gt_semantic.png", upscale(label_image(gt.semantics), 320))
+
+
 def run_demo(cfg: DemoConfig) -> list[dict]:
     """Run the demo episode and write its artefacts; returns the per-step metrics."""
     if cfg.steps < 1:
@@ -71,13 +115,9 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         camera_width=cfg.camera_width, camera_height=cfg.camera_height, render_mode="rgb_array"
     )
     u = env.unwrapped
-    obs, _ = env.reset(seed=cfg.seed)
-    if cfg.updater == "cnabu":
-        updater = load_observation_updater(cfg.weights, cfg.device)
-        grid = updater.grid
-    else:
-        grid = GridSpec.preset(cfg.grid, u.task_config.shelf.interior_min)
-        updater = ClassicalUpdater(grid)
+    env.reset(seed=cfg.seed)
+    updater = _updater(cfg, u.task_config.shelf.interior_min)
+    grid = updater.grid
     gt = u.scene_ground_truth(grid)
     belief = Belief.prior(grid, NUM_CLASSES, device=cfg.device)
     fusion = FusionConfig(near=u.task_config.camera.near, far=u.task_config.camera.far)
@@ -101,37 +141,16 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
         done = view_update(
             u, updater, belief, position, target, fusion, cfg.device, record if cfg.video else None
         )
-        move, belief = done.move, done.belief
+        belief = done.belief
         m = map_metrics(belief, gt)
-        steps.append(
-            {
-                "step": step + 1,
-                "feasible": move.feasible,
-                "reason": move.reason,
-                "position": [round(float(v), 4) for v in position],
-                "target": [round(float(v), 4) for v in target],
-                **{k: round(v, 5) for k, v in m.items()},
-                "seconds": round(time.perf_counter() - t0, 3),
-            }
-        )
+        steps.append(_step_row(step, done.move, position, target, m, time.perf_counter() - t0))
         if cfg.video:
             record(-1)
         write_json_atomic(
             out / "metrics.json", {"config": config_json(cfg), "initial": metrics0, "steps": steps}
         )
 
-    belief.save_npz(out / "belief.npz", grid)
-    gt.save_npz(out / "gt.npz", grid)
-    imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
-    imageio.imwrite(
-        out / "belief_uncertainty.png",
-        upscale(scalar_image(belief.semantic_uncertainty()[0], 1.0), 320),
-    )
-    occ_u = belief.occupancy_uncertainty()[0].mean(dim=-1)
-    imageio.imwrite(
-        out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320)
-    )
-    imageio.imwrite(out / "gt_semantic.png", upscale(gt_img, 320))
+    _write_maps(out, belief, gt, grid)
     if cfg.video and frames:
         imageio.mimsave(out / "rollout.mp4", frames, fps=8, macro_block_size=1)
     env.close()

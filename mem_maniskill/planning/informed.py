@@ -216,35 +216,55 @@ def pushing_sectors(
     at the shelf's walls and front. Sector score = mean free length (fraction of n_c) - mean
     occupancy - mean occupancy uncertainty along the rays.
     """
-    nx, ny = instances.shape
-    c = _centroid(instances, inst)
-    radius = cfg.corridor_radius / grid.voxel_size
-    size = float(np.hypot(*(np.argwhere(instances == inst) - c).T).max()) + 1.0
     angles = np.radians(np.arange(0.0, 360.0, cfg.ray_step_deg))
-    free, occ, unc = [], [], []
-    r = np.arange(0.0, size + radius + 1e-9, 0.5)
-    for a in angles:
-        d = np.array([math.cos(a), math.sin(a)])
-        pts = c + r[:, None] * d
-        cells = np.floor(pts + 0.5).astype(int)
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
-        cl = np.clip(cells, 0, [nx - 1, ny - 1])
-        mine = inside & (instances[cl[:, 0], cl[:, 1]] == inst)
-        start = int(np.nonzero(mine)[0].max()) + 1 if mine.any() else 0  # past the contour
-        if start >= len(r):
-            free.append(0.0)
-            occ.append(1.0)
-            unc.append(1.0)
-            continue
-        p = np.where(inside, maps["occupancy"][cl[:, 0], cl[:, 1]], 1.0)[start:]
-        uo = np.where(inside, maps["u_o"][cl[:, 0], cl[:, 1]], 1.0)[start:]
-        other = (instances[cl[:, 0], cl[:, 1]] > 0)[start:]
-        blocked = ~inside[start:] | other | (p > cfg.occupied_threshold)
-        stop = int(np.argmax(blocked)) if blocked.any() else len(p)
-        free.append(float(r[start + stop - 1] - r[start]) if stop > 0 else 0.0)
-        occ.append(float(p.mean()))
-        unc.append(float(uo.mean()))
-    free_a, occ_a, unc_a = np.array(free) / radius, np.array(occ), np.array(unc)
+    radius = cfg.corridor_radius / grid.voxel_size
+    c = _centroid(instances, inst)
+    size = float(np.hypot(*(np.argwhere(instances == inst) - c).T).max()) + 1.0
+    r = np.arange(0.0, size + radius + 1e-9, 0.5)  # steps along a ray, cells
+    rays = [_ray_profile(inst, c, r, a, maps, instances, cfg) for a in angles]
+    free, occ, unc = (np.array(col) for col in zip(*rays, strict=True))
+    return _best_sectors(inst, angles, free / radius, occ, unc, cfg)
+
+
+def _ray_profile(
+    inst: int,
+    c: np.ndarray,
+    r: np.ndarray,
+    angle: float,
+    maps: dict[str, np.ndarray],
+    instances: np.ndarray,
+    cfg: InformedPushConfig,
+) -> tuple[float, float, float]:
+    """Along the ray from centroid `c` at `angle`, sampled at distances `r` (cells), from
+    the object's contour on: the free length before a blocker, the mean occupancy and the
+    mean occupancy uncertainty; (0, 1, 1) when the ray never leaves the object."""
+    nx, ny = instances.shape
+    pts = c + r[:, None] * np.array([math.cos(angle), math.sin(angle)])
+    cells = np.floor(pts + 0.5).astype(int)
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < nx) & (cells[:, 1] >= 0) & (cells[:, 1] < ny)
+    cl = np.clip(cells, 0, [nx - 1, ny - 1])
+    mine = inside & (instances[cl[:, 0], cl[:, 1]] == inst)
+    start = int(np.nonzero(mine)[0].max()) + 1 if mine.any() else 0  # past the contour
+    if start >= len(r):
+        return 0.0, 1.0, 1.0
+    p = np.where(inside, maps["occupancy"][cl[:, 0], cl[:, 1]], 1.0)[start:]
+    uo = np.where(inside, maps["u_o"][cl[:, 0], cl[:, 1]], 1.0)[start:]
+    other = (instances[cl[:, 0], cl[:, 1]] > 0)[start:]
+    blocked = ~inside[start:] | other | (p > cfg.occupied_threshold)
+    stop = int(np.argmax(blocked)) if blocked.any() else len(p)
+    free = float(r[start + stop - 1] - r[start]) if stop > 0 else 0.0
+    return free, float(p.mean()), float(uo.mean())
+
+
+def _best_sectors(
+    inst: int,
+    angles: np.ndarray,
+    free: np.ndarray,
+    occ: np.ndarray,
+    unc: np.ndarray,
+    cfg: InformedPushConfig,
+) -> list[Sector]:
+    """Score every sector of rays inside the fan and keep the best non-overlapping ones."""
     width = max(1, int(round(cfg.sector_deg / cfg.ray_step_deg)))
     n = len(angles)
     fan = (np.degrees(angles) + 90.0) % 360.0
@@ -254,8 +274,8 @@ def pushing_sectors(
         idx = (s + np.arange(width + 1)) % n
         if not in_fan[idx].all():
             continue
-        score = free_a[idx].mean() - occ_a[idx].mean() - unc_a[idx].mean()
-        scored.append((float(score), s, float(free_a[idx].mean() * cfg.corridor_radius)))
+        score = free[idx].mean() - occ[idx].mean() - unc[idx].mean()
+        scored.append((float(score), s, float(free[idx].mean() * cfg.corridor_radius)))
     scored.sort(key=lambda t: -t[0])
     out: list[Sector] = []
     taken = np.zeros(n, dtype=bool)
