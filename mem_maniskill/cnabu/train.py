@@ -534,7 +534,7 @@ def _resume_checkpoint(cfg: TrainConfig, out: Path) -> dict | None:
 @dataclass
 class _Run:
     """One training run: its task, optimizer and rng, and where it stands (the epochs' rows,
-    the best selection score so far, the next epoch, the epochs without improvement)."""
+    the best selection score so far, the epochs without improvement)."""
 
     cfg: TrainConfig
     out: Path
@@ -543,8 +543,12 @@ class _Run:
     rng: random.Random
     history: list[dict] = field(default_factory=list)
     best: float = math.inf
-    epoch0: int = 0
     stale: int = 0
+
+    @property
+    def next_epoch(self) -> int:
+        """The epoch to train next (0-based): one row per finished epoch."""
+        return len(self.history)
 
     def start(self, resume: dict | None, init: dict | None, num_classes: int) -> None:
         """The state of model, optimizer and rng from a resume checkpoint, or initial weights."""
@@ -553,8 +557,11 @@ class _Run:
             check_checkpoint(resume, self.out / "last.pt", grid, num_classes)
             model.load_state_dict(resume["model"])
             self.opt.load_state_dict(resume["optimizer"])
-            self.history, self.best = resume["history"], resume["best_val"]
-            self.epoch0, self.stale = resume["epoch"] + 1, resume["stale"]
+            self.history, self.best, self.stale = (
+                resume["history"],
+                resume["best_val"],
+                resume["stale"],
+            )
             _set_rng_state(self.rng, resume)
         elif init is not None:
             check_checkpoint(init, self.cfg.init, grid, num_classes)
@@ -583,7 +590,7 @@ class _Run:
             **task.metrics(),
         }
 
-    def record(self, epoch: int, row: dict) -> bool:
+    def record(self, epoch: int, row: dict) -> None:
         """Rank the epoch's row by `select` (lower is better: the loss, or the negated mIoU)
         and save the run atomically: last.pt, best.pt when it improved, history.json."""
         self.history.append(row)
@@ -605,7 +612,6 @@ class _Run:
         if improved:
             save_checkpoint(self.out / "best.pt", task.kind, task.model, task.grid, extra)
         write_json_atomic(self.out / "history.json", self.history)
-        return improved
 
 
 def _train(cfg: TrainConfig, out: Path, resume: dict | None, init: dict | None) -> dict:
@@ -623,7 +629,7 @@ def _train(cfg: TrainConfig, out: Path, resume: dict | None, init: dict | None) 
     run.start(resume, init, train_set.num_classes)
     writer = SummaryWriter(str(out / "tb"))
     start_time = time.time()
-    for epoch in range(run.epoch0, cfg.epochs):
+    for epoch in range(run.next_epoch, cfg.epochs):
         row = run.epoch(epoch)
         row["seconds"] = round(time.time() - start_time, 1)
         run.record(epoch, row)

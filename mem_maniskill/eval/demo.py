@@ -87,8 +87,11 @@ def _step_row(
     }
 
 
-def _write_maps(out: Path, belief: Belief, gt: GroundTruth, grid: GridSpec) -> None:
-    """The final belief and ground truth (npz) and their pictures (PNG)."""
+def _write_maps(
+    out: Path, belief: Belief, gt: GroundTruth, gt_img: np.ndarray, grid: GridSpec
+) -> None:
+    """The final belief and ground truth (npz) and their pictures (PNG; `gt_img`: the
+    ground truth's label image)."""
     belief.save_npz(out / "belief.npz", grid)
     gt.save_npz(out / "gt.npz", grid)
     imageio.imwrite(out / "belief_semantic.png", upscale(belief_image(belief), 320))
@@ -100,7 +103,7 @@ def _write_maps(out: Path, belief: Belief, gt: GroundTruth, grid: GridSpec) -> N
     imageio.imwrite(
         out / "belief_occupancy_uncertainty.png", upscale(scalar_image(occ_u, 1 / 12), 320)
     )
-    imageio.imwrite(out / "gt_semantic.png", upscale(label_image(gt.semantics), 320))
+    imageio.imwrite(out / "gt_semantic.png", upscale(gt_img, 320))
 
 
 def run_demo(cfg: DemoConfig) -> list[dict]:
@@ -150,7 +153,7 @@ def run_demo(cfg: DemoConfig) -> list[dict]:
             out / "metrics.json", {"config": config_json(cfg), "initial": metrics0, "steps": steps}
         )
 
-    _write_maps(out, belief, gt, grid)
+    _write_maps(out, belief, gt, gt_img, grid)
     if cfg.video and frames:
         imageio.mimsave(out / "rollout.mp4", frames, fps=8, macro_block_size=1)
     env.close()
