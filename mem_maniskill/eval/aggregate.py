@@ -155,7 +155,8 @@ class EpisodeSummary:
     seed: int
     trial: int
     actions: str
-    """One letter per step: v a view, P an executed push, p a push the planner refused."""
+    """One letter per step: v a view, x a failed attempt at one (nothing reachable), P an
+    executed push, p a push the planner refused."""
     occ_miou: list[float]
     """Occupancy mIoU after each step."""
     sem_miou: list[float]
@@ -180,7 +181,9 @@ def episode_summary(key: EpisodeKey, summary: dict, steps: list[StepRecord]) -> 
     events = [s.events for s in steps if s.events is not None]
 
     def letter(s: StepRecord) -> str:
-        return "v" if s.kind == "view" else "P" if s.events and s.events.executed else "p"
+        if s.kind == "view":
+            return "v" if s.reached else "x"
+        return "P" if s.events and s.events.executed else "p"
 
     def seconds(k: str) -> float | None:
         return None if summary[k] is None else round(float(summary[k]), 4)

@@ -123,7 +123,7 @@ def _scene(env, seed: int, cfg: EvalVetoConfig) -> list[dict]:
     }
     pushes = []
     for k in range(1, cfg.views + 1):
-        view, _ = ep.pick_view()
+        view, _, _ = ep.pick_view()
         if view is None:
             break
         ep.execute_view(view, None)

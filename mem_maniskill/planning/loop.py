@@ -411,16 +411,18 @@ class Episode:
         """The frame the last action fused (None: it fused none)."""
         self.certainty = map_certainty(self.belief, cfg.certain_threshold)
 
-    def pick_view(self) -> tuple[ViewCandidate | None, int]:
-        """The first reachable view candidate (None after `view_tries`) and how many were tried."""
-        tries = 0
+    def pick_view(self) -> tuple[ViewCandidate | None, int, ViewCandidate | None]:
+        """The first reachable view candidate (None after `view_tries`), how many were tried,
+        and the first one tried (the proposer's own view)."""
+        tries, first = 0, None
         for cand in self.views.candidates(self.belief, self.visited):
             tries += 1
+            first = first or cand
             if self.u.plan_camera_move(cand.position, cand.target).feasible:
-                return cand, tries
+                return cand, tries, first
             if tries >= self.cfg.view_tries:
                 break
-        return None, tries
+        return None, tries, first
 
     def sample_pushes(self) -> list[Push]:
         def physical(pushes: list[Push]) -> list[bool]:
@@ -442,8 +444,10 @@ class Episode:
         """Phase 1: the next view and its gain, then (when `may_push`) the push candidates, their
         predicted gains and the selector's choice."""
         t0 = time.perf_counter()
-        view, tries = self.pick_view()
+        view, tries, first = self.pick_view()
         d = _Decision(t0, view, tries, time.perf_counter() - t0)
+        if view is None and self.views.counts_unreachable:
+            d.unreached = first
         if view is not None:
             d.vig_nbv = self.selector.view_gain(self.belief, view.position, view.target)
         if self.sampler is not None and may_push:
@@ -544,12 +548,14 @@ class Episode:
         """Phase 3: the step's record, with the map's certainty and metrics after it."""
         self.certainty = map_certainty(self.belief, self.cfg.certain_threshold)
         if d.chosen is None:
+            view = d.view or d.unreached
             action = dict(
                 kind="view",
-                position=_round(d.view.position),
-                target=_round(d.view.target),
-                view_index=d.view.index,
+                position=_round(view.position),
+                target=_round(view.target),
+                view_index=view.index,
                 view_tries=d.tries,
+                reached=d.view is not None,
             )
         else:
             p = d.chosen.push
@@ -582,6 +588,8 @@ class _Decision:
     view: ViewCandidate | None
     tries: int
     t_view: float
+    unreached: ViewCandidate | None = None
+    """No candidate reachable and the proposer counts that as a failed attempt: its own view."""
     vig_nbv: float = 0.0
     pushes: list[Push] = field(default_factory=list)
     options: list[PushOption] = field(default_factory=list)
@@ -662,10 +670,12 @@ def _step(
     # view on the pushed scene), so the budget's last action is always a view.
     window = ep.cfg.selector.in_push_window(k, budget)
     d = ep.decide(ep.certainty < ep.cfg.completion and k < budget - 1 and window)
-    if d.view is None and d.chosen is None:
+    if d.view is None and d.chosen is None and d.unreached is None:
         return "no_feasible_action"
     events = None
-    if d.chosen is None:
+    if d.view is None and d.chosen is None:
+        ep.views.unreached(d.unreached)  # a failed attempt: nothing moves, nothing is seen
+    elif d.chosen is None:
         ep.execute_view(d.view, on_waypoint)
     else:
         events = ep.execute_push(d.chosen, on_waypoint)

@@ -82,6 +82,9 @@ class RepeatAvoidance:
 
 class ViewProposer(Protocol):
     name: str
+    counts_unreachable: bool
+    """Whether a step whose candidates are all out of reach is a failed attempt (the step
+    counts, nothing is observed, `unreached` is told) rather than the end of the episode."""
 
     def candidates(self, belief: Belief, exclude: set[int]) -> Iterator[ViewCandidate]:
         """Views for `belief`, best first; `exclude`: fixed-set indices not to propose."""
@@ -91,11 +94,17 @@ class ViewProposer(Protocol):
         """Called after a proposed view was executed, with what it observed."""
         ...
 
+    def unreached(self, view: ViewCandidate) -> None:
+        """Called (when `counts_unreachable`) after a failed attempt at `view`, the first
+        candidate of a step none of whose candidates was reachable."""
+        ...
+
 
 class RandomViews:
     """Random-View: uniform actions in [-1, 1]^6, mapped to the camera and target boxes."""
 
     name = "random"
+    counts_unreachable = False
 
     def __init__(self, shelf: ShelfGeometry, seed: int, space: ViewSpace | None = None):
         self.stream = random_views(shelf, seed, space)
@@ -106,6 +115,9 @@ class RandomViews:
 
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
         """Random views remember nothing."""
+
+    def unreached(self, view: ViewCandidate) -> None:
+        """Not called: an episode without a reachable random view ends."""
 
 
 def two_step_values(
@@ -137,6 +149,7 @@ class POMDPViews:
     """POMDP-CNABU-View: greedy over the fixed set with a two-step look-ahead."""
 
     name = "pomdp"
+    counts_unreachable = False
 
     def __init__(
         self,
@@ -171,3 +184,6 @@ class POMDPViews:
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
         """Remember the executed view (repeat avoidance; the loop tracks visited indices)."""
         self.executed.append(view)
+
+    def unreached(self, view: ViewCandidate) -> None:
+        """Not called: the ranking of an unchanged belief is the same, so the episode ends."""

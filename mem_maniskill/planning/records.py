@@ -57,6 +57,9 @@ class StepRecord:
     view_index: int | None = None
     """The view's index in the fixed set (None: a view of the continuous action space)."""
     view_tries: int | None = None
+    reached: bool = True
+    """False for a failed attempt: no candidate was reachable, so the arm stayed and nothing
+    was observed; `position` and `target` are the proposer's own view (RL methods only)."""
     push: Push | None = None
     """A push step's stroke; its `events` say what it did."""
     events: PushEvents | None = None
@@ -96,6 +99,7 @@ class StepRecord:
                 "target": self.target,
                 "view_index": self.view_index,
                 "view_tries": self.view_tries,
+                **({} if self.reached else {"reached": False}),
             }
         else:
             p = self.push
@@ -144,6 +148,7 @@ class StepRecord:
             target=d.get("target"),
             view_index=d.get("view_index"),
             view_tries=d.get("view_tries"),
+            reached=bool(d.get("reached", True)),
             push=None
             if p is None
             else Push(tuple(p["start"]), tuple(p["direction"]), float(p["length"])),

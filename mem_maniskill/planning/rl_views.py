@@ -44,6 +44,7 @@ class RLViews:
     """Views of a trained NBV policy (one per step, plus samples while unreachable)."""
 
     name = "rl"
+    counts_unreachable = True
 
     def __init__(
         self,
@@ -62,6 +63,7 @@ class RLViews:
         self.repeats = repeats or RepeatAvoidance()
         self.repeats.validate("repeats.")
         self.executed: list[ViewCandidate] = []
+        self.failed_attempts = 0
         self.obs = obs or NBVObsConfig()
         self.space = space or ViewSpace()
         expected = observation_space(grid.shape[:2], self.obs.history)
@@ -79,7 +81,7 @@ class RLViews:
 
     def _stream(self) -> torch.Generator:
         """The sample stream of the next view: seeded by the episode seed and the step."""
-        return draw_stream(self.seed, len(self.executed))
+        return draw_stream(self.seed, len(self.executed) + self.failed_attempts)
 
     def _first(self, obs: dict[str, torch.Tensor], stream: torch.Generator) -> torch.Tensor:
         action = self.policy.act(obs)[0]
@@ -111,11 +113,23 @@ class RLViews:
 
     def observed(self, view: ViewCandidate, evidence: Evidence) -> None:
         """Record an executed view: its height map and action enter the history."""
-        action = self._actions.pop(id(view), None)
-        if action is None:
-            action = self.space.to_action(view.position, view.target, self.shelf)[0]
-        self._actions.clear()
+        action = self._action_of(view)
         self.executed.append(view)
         seen = torch.ones(1, dtype=torch.bool, device=evidence.occupied.device)
         heights = evidence_heights(evidence, seen).cpu()
         self.history.push(heights, action[None].clamp(-1, 1))
+
+    def unreached(self, view: ViewCandidate) -> None:
+        """Record a failed attempt at the policy's own view: an empty height map and its
+        action enter the history, as MEM-ShelfNBV-v1 records an infeasible view."""
+        action = self._action_of(view)
+        self.failed_attempts += 1
+        self.history.push(torch.zeros(1, *self.grid.shape[:2]), action[None].clamp(-1, 1))
+
+    def _action_of(self, view: ViewCandidate) -> torch.Tensor:
+        """The action [6] a proposed view came from (else the view's own); forgets the step's."""
+        action = self._actions.pop(id(view), None)
+        if action is None:
+            action = self.space.to_action(view.position, view.target, self.shelf)[0]
+        self._actions.clear()
+        return action

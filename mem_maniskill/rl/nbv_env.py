@@ -67,7 +67,8 @@ class NBVConfig:
     """What a view's camera move is collision-checked at: "path" (exact, the mapping loop's
     planner; evaluation always uses it) or "goal" (the goal configuration only, a training
     mode: the arm is put at its goal kinematically, so only the feasibility verdict differs;
-    `mem bench nbv-env` times both and reports the rate at which they disagree)."""
+    `mem bench nbv-env` times both and reports the rate at which they disagree). A long
+    run in "goal" mode learns views whose path hits the shelf: end it with "path"."""
 
     def validate(self) -> NBVConfig:
         self.obs.validate()

@@ -336,3 +336,35 @@ def test_rl_methods_need_their_policy_file(shelf_env, tmp_path):
     cfg = replace(_fast(), policy=tmp_path / "none.zip")
     with pytest.raises(FileNotFoundError, match="none.zip"):
         run_episode(shelf_env, SEED, "rl-cnabu-view", budget=1, config=cfg)
+
+
+def test_an_rl_step_with_no_reachable_view_is_a_failed_attempt(shelf_env, nbv_policy, monkeypatch):
+    """When no candidate is reachable, an RL episode goes on as MEM-ShelfNBV-v1 does (the
+    step counts, the arm stays, nothing is observed, the map is unchanged); Random-View's and
+    POMDP's episodes end there (`no_feasible_action`)."""
+    from mem_maniskill.envs.motion import ArmMove
+
+    cfg = replace(_fast(), policy=nbv_policy, view_tries=2)
+    u = shelf_env.unwrapped
+    real = u.plan_camera_move
+    calls = {"n": 0}
+
+    def only_the_first(position, target, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 1:
+            return real(position, target, *args, **kwargs)
+        return ArmMove(False, "collision:top_board", torch.zeros(1, 6), torch.eye(4))
+
+    monkeypatch.setattr(u, "plan_camera_move", only_the_first)
+    log = scored_episode(SEED, "rl-cnabu-view", budget=3, config=cfg, env=shelf_env)
+    assert log.summary["terminated"] == "budget" and log.summary["steps"] == 3
+    assert [s.reached for s in log.steps] == [True, False, False]
+    assert [s.view_tries for s in log.steps] == [1, 2, 2]
+    assert log.steps[2].sem_miou == log.steps[1].sem_miou == log.steps[0].sem_miou
+    line = json.loads(json.dumps(log.steps[1].to_json()))
+    assert line["reached"] is False and StepRecord.from_json(line) == log.steps[1]
+    assert "reached" not in log.steps[0].to_json()  # reached views' lines are as before
+    for method in ("random-view", "pomdp-cnabu-view"):
+        calls["n"] = 0
+        log = scored_episode(SEED, method, budget=3, config=cfg, env=shelf_env)
+        assert log.summary["terminated"] == "no_feasible_action" and len(log.steps) == 1

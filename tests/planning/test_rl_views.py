@@ -116,3 +116,24 @@ def test_the_fixed_set_ranking_puts_non_repeats_first():
     assert before != sorted(before)  # the plain ranking mixes repeats in
     assert after == sorted(after) and sum(after) == sum(before) > 0  # repeats come last
     assert len(ranked) == 299
+
+
+def test_a_failed_attempt_enters_the_history_as_the_training_env_records_it():
+    """`unreached`: the policy's own action with an empty height map joins the history (the
+    policy's observation changes), no view counts as executed, and the next step draws from
+    the stream of the next step."""
+    from mem_maniskill.planning.rl_views import RLViews, draw_stream
+
+    belief = Belief.prior(GRID, NUM_CLASSES)
+    views = RLViews(SHELF, GRID, DEFAULT_POLICY, seed=5)
+    before = views._observe(belief)
+    own = next(views.candidates(belief, set()))
+    action = views.space.to_action(own.position, own.target, SHELF)[0]
+    views.unreached(own)
+    after = views._observe(belief)
+    assert views.executed == [] and views.failed_attempts == 1
+    assert torch.allclose(views.history.actions[0, -1], action.clamp(-1, 1), atol=1e-5)
+    assert views.history.heights[0, -1].abs().sum() == 0
+    assert not torch.equal(before["actions"], after["actions"])
+    stream = views._stream()
+    assert torch.equal(torch.rand(4, generator=stream), torch.rand(4, generator=draw_stream(5, 1)))
