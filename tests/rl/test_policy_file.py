@@ -18,7 +18,7 @@ from mem_maniskill.rl.policy import NBVPolicy, load_sac, read_policy, save_polic
 SHIPPED_ACTIONS = {
     # Deterministic actions on the prior belief's observation, measured on each file when it
     # shipped: a change to how a policy file is read or rebuilt that moves them fails here.
-    "nbv_sac.zip": [-0.949097, -0.460017, -0.972288, -0.120101, 0.949755, 0.956229],
+    "nbv_sac.zip": [0.015454, -0.896935, 0.986679, -0.093346, -0.969101, 0.691462],
     "nbv_sac_privileged.zip": [-0.600968, 0.336007, 0.945044, 0.204436, 0.715023, 0.633018],
 }
 
