@@ -670,10 +670,10 @@ def _step(
     # view on the pushed scene), so the budget's last action is always a view.
     window = ep.cfg.selector.in_push_window(k, budget)
     d = ep.decide(ep.certainty < ep.cfg.completion and k < budget - 1 and window)
-    if d.view is None and d.chosen is None and d.unreached is None:
-        return "no_feasible_action"
     events = None
     if d.view is None and d.chosen is None:
+        if d.unreached is None:
+            return "no_feasible_action"
         ep.views.unreached(d.unreached)  # a failed attempt: nothing moves, nothing is seen
     elif d.chosen is None:
         ep.execute_view(d.view, on_waypoint)

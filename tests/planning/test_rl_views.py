@@ -129,11 +129,13 @@ def test_a_failed_attempt_enters_the_history_as_the_training_env_records_it():
     before = views._observe(belief)
     own = next(views.candidates(belief, set()))
     action = views.space.to_action(own.position, own.target, SHELF)[0]
+    views.history.heights.fill_(1.0)  # as if views had observed; the attempt observes nothing
     views.unreached(own)
     after = views._observe(belief)
     assert views.executed == [] and views.failed_attempts == 1
     assert torch.allclose(views.history.actions[0, -1], action.clamp(-1, 1), atol=1e-5)
     assert views.history.heights[0, -1].abs().sum() == 0
+    assert (views.history.heights[0, :-1] == 1).all()  # the older maps shifted, kept
     assert not torch.equal(before["actions"], after["actions"])
     stream = views._stream()
     assert torch.equal(torch.rand(4, generator=stream), torch.rand(4, generator=draw_stream(5, 1)))
